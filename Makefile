@@ -1,0 +1,33 @@
+# The two commands: `make book` and `make test`. Both create .venv when it is
+# missing and install the pinned requirements plus this project into it.
+
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+BOOK_FLAGS := --config _config.yml --toc _toc.yml -W -n --keep-going
+
+.PHONY: help book test venv exercises clean
+
+help:  ## List the targets
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
+
+venv: $(STAMP)  ## Create .venv and install the pinned requirements and the project
+
+$(STAMP): requirements.txt pyproject.toml
+	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || \
+		{ echo "Python 3.11 is required; found $$($(PYTHON) --version). Set PYTHON=/path/to/python3.11"; exit 1; }
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -r requirements.txt
+	$(BIN)/python -m pip install --quiet --no-deps -e .
+	touch $(STAMP)
+
+book: $(STAMP)  ## Build the book into _build/html (every chapter executed, warnings are errors)
+	$(BIN)/jupyter-book build . $(BOOK_FLAGS)
+
+test: $(STAMP)  ## Run the whole test suite (it includes a book build)
+	$(BIN)/python -m pytest
+
+clean:  ## Remove the built book and its execution cache
+	rm -rf _build

@@ -1,0 +1,3 @@
+# Table of contents: only these pages are built.
+format: jb-book
+root: book/intro

@@ -1,0 +1,37 @@
+"""Where the grader finds things: one place for every path and every assignment."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+SOLUTIONS_DIR = REPO_ROOT / "solutions"
+EXERCISES_DIR = REPO_ROOT / "exercises"
+AUTOGRADER_DIR = REPO_ROOT / "autograder"
+NBGRADER_CONFIG = AUTOGRADER_DIR / "nbgrader_config.py"
+
+# nbgrader's course folder: submitted/, autograded/, feedback/ and gradebook.db.
+# Never committed (see .gitignore); the grader creates what it needs.
+COURSE_DIR = REPO_ROOT / "course"
+
+# Every assignment the grader knows, in course order: name -> module of its hidden tests.
+ASSIGNMENTS = {
+    "ps1_mdp_review": "autograder.hidden.ps1_mdp_review",
+}
+
+
+def source_notebook(assignment: str) -> Path:
+    """The instructor's source notebook of `assignment` (solutions and hidden tests)."""
+    return SOLUTIONS_DIR / assignment / f"{assignment}.ipynb"
+
+
+def release_notebook(assignment: str) -> Path:
+    """The generated student copy of `assignment`."""
+    return EXERCISES_DIR / assignment / f"{assignment}.ipynb"
+
+
+def check_assignment(assignment: str) -> None:
+    """Raise a ValueError that lists the known assignments if `assignment` is not one."""
+    if assignment not in ASSIGNMENTS:
+        known = ", ".join(ASSIGNMENTS)
+        raise ValueError(f"unknown assignment {assignment!r}; known assignments: {known}")

@@ -1,0 +1,74 @@
+"""The grader's verdicts, as plain data.
+
+A `PartResult` is the verdict on one graded part (one nbgrader test cell, named by
+its grade_id); a `StudentResult` gathers the parts of one submission. Their
+`to_json` forms are exactly what `python -m autograder grade --json` writes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+STATUSES = ("passed", "failed", "error", "timeout", "memory", "missing")
+
+
+@dataclass
+class PartResult:
+    """The verdict on one part.
+
+    status: passed (full points), failed (a behaviour differed), error (the student's
+        code raised, or returned something unusable), timeout (the part ran past its
+        time limit), memory (the student's code ran out of memory), missing (the code
+        the part needs is not in the submission).
+    message: what the student sees: which behaviour differed, never test code.
+    """
+
+    grade_id: str
+    score: float
+    max_score: float
+    status: str
+    message: str = ""
+
+    def __post_init__(self):
+        if self.status not in STATUSES:
+            raise ValueError(f"unknown status {self.status!r}; expected one of {STATUSES}")
+        if not 0 <= self.score <= self.max_score:
+            raise ValueError(f"score {self.score} is outside [0, {self.max_score}] for part {self.grade_id}")
+
+    def to_json(self) -> dict:
+        return {"score": self.score, "max_score": self.max_score, "status": self.status, "message": self.message}
+
+
+@dataclass
+class StudentResult:
+    """Every part of one student's submission, plus what the grader noticed on the way.
+
+    isolation: which sandbox was in force while this submission ran.
+    notes: remarks about the submission as a whole (a duplicated cell, a locked cell
+        that was edited and restored, output that was cut off), shown in the feedback.
+    """
+
+    student_id: str
+    parts: dict[str, PartResult] = field(default_factory=dict)
+    isolation: str = ""
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def score(self) -> float:
+        return sum(part.score for part in self.parts.values())
+
+    @property
+    def max_score(self) -> float:
+        return sum(part.max_score for part in self.parts.values())
+
+    def to_json(self) -> dict:
+        return {
+            "score": self.score,
+            "max_score": self.max_score,
+            "parts": {grade_id: part.to_json() for grade_id, part in self.parts.items()},
+        }
+
+
+def report_json(assignment: str, results: list[StudentResult]) -> dict:
+    """The document `--json` writes: {"assignment": ..., "students": {id: ...}}."""
+    return {"assignment": assignment, "students": {r.student_id: r.to_json() for r in results}}

@@ -1,0 +1,20 @@
+"""rlcourse: the library students use in the policy gradient module.
+
+It holds the environment side of reinforcement learning (MDPs, the simulation
+loop, dynamic programming for reference answers) and small helpers (features,
+plots). The learning algorithms are what the exercises ask you to write.
+"""
+
+from .dynamic_programming import Values, greedy_policy, policy_evaluation, q_value, value_iteration
+from .features import one_hot, state_action_indicator, state_indicator
+from .mdp import MDP, FlakyTramMDP, Step
+from .rl import FixedPolicy, RandomPolicy, RLAlgorithm
+from .simulate import Simulation, Transition, simulate
+
+__all__ = [
+    "MDP", "FlakyTramMDP", "Step",
+    "Values", "value_iteration", "policy_evaluation", "q_value", "greedy_policy",
+    "RLAlgorithm", "FixedPolicy", "RandomPolicy",
+    "Simulation", "Transition", "simulate",
+    "one_hot", "state_indicator", "state_action_indicator",
+]
