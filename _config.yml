@@ -13,8 +13,11 @@ exclude_patterns:
   - autograder
   - tests
   - benchmarks
-  - "**/.ipynb_checkpoints"
   - README.md
+  # Hidden folders (.pytest_cache, .git, ...): the table-of-contents filter skips
+  # them when listing files, so Sphinx would otherwise pick up their markdown.
+  - ".*"
+  - "**/.*"
 
 execute:
   # Every chapter is executed; outputs are cached in _build/.jupyter_cache, so a

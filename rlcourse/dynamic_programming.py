@@ -56,6 +56,8 @@ def value_iteration(mdp: MDP, tolerance: float = 1e-12, max_iterations: int = 10
     Raises RuntimeError if the values have not settled after `max_iterations` sweeps
     (for example an MDP with discount 1 in which some state never reaches an end).
     """
+    if max_iterations < 1:
+        raise ValueError(f"max_iterations must be at least 1, got {max_iterations}")
     states = mdp.states()
     values = {state: 0.0 for state in states}
     for _ in range(max_iterations):
@@ -84,7 +86,13 @@ def policy_evaluation(mdp: MDP, pi: Policy | Mapping[State, Action]) -> Values:
     ValueError if pi picks an action that is not valid, or if under pi some state
     never reaches an end state (the expected utility is then not finite).
     """
-    choose = pi.__getitem__ if isinstance(pi, Mapping) else pi
+    if isinstance(pi, Mapping):
+        missing = [s for s in mdp.states() if not mdp.is_end(s) and s not in pi]
+        if missing:
+            raise ValueError(f"the policy gives no action for the states {missing}")
+        choose = pi.__getitem__
+    else:
+        choose = pi
     states = mdp.states()
     index = {state: i for i, state in enumerate(states)}
     gamma = mdp.discount()

@@ -9,6 +9,7 @@ flaky tram.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from numbers import Integral, Real
 from typing import Hashable, NamedTuple
 
 State = Hashable
@@ -81,13 +82,13 @@ class FlakyTramMDP(MDP):
     TRAM = "tram"
 
     def __init__(self, num_locs: int = 6, failure_prob: float = 0.1):
-        if isinstance(num_locs, bool) or not isinstance(num_locs, int) or num_locs < 2:
+        if isinstance(num_locs, bool) or not isinstance(num_locs, Integral) or num_locs < 2:
             raise ValueError(
                 f"num_locs must be an integer of at least 2 (a start and an end location), got {num_locs!r}"
             )
-        if not isinstance(failure_prob, (int, float)) or not 0.0 <= failure_prob <= 1.0:
+        if isinstance(failure_prob, bool) or not isinstance(failure_prob, Real) or not 0.0 <= failure_prob <= 1.0:
             raise ValueError(f"failure_prob must be a probability in [0, 1], got {failure_prob!r}")
-        self.num_locs = num_locs
+        self.num_locs = int(num_locs)
         self.failure_prob = float(failure_prob)
 
     def __repr__(self) -> str:

@@ -73,7 +73,7 @@ def simulate(
     progress: show a progress bar with the running mean utility.
     trace: also return every transition of every rollout.
     """
-    if not isinstance(num_trials, int) or num_trials < 1:
+    if isinstance(num_trials, bool) or not isinstance(num_trials, int) or num_trials < 1:
         raise ValueError(f"num_trials must be a positive integer, got {num_trials!r}")
     if not isinstance(max_steps, int) or max_steps < 1:
         raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")

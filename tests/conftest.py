@@ -1,0 +1,61 @@
+"""Shared set-up for the test suite.
+
+Plots are drawn with matplotlib's non-interactive Agg backend, so the tests run on a
+machine without a display and never open a window. The fixtures: `repo_root`, the
+repository's folder, and `chain`, a tiny MDP with discount 0.5 for checking discounting.
+"""
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import pytest  # noqa: E402
+
+from rlcourse import MDP, Step  # noqa: E402
+
+#: The repository root: the folder that holds Makefile, _config.yml and tests/.
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture
+def repo_root() -> Path:
+    """The repository root, for tests that read the project's files."""
+    return REPO_ROOT
+
+
+class DiscountedChain(MDP):
+    """A three-step corridor 0 -> 1 -> 2 -> 3 with one action, "go", and discount 0.5.
+
+    The rewards of the three steps are `REWARDS`, so every rollout has utility
+    1 + 0.5 * 2 + 0.25 * 4 = 3 (and would have 7 without discounting).
+    """
+
+    REWARDS = (1.0, 2.0, 4.0)
+    GAMMA = 0.5
+
+    def start_state(self):
+        return 0
+
+    def is_end(self, state):
+        return state == len(self.REWARDS)
+
+    def actions(self, state):
+        return [] if self.is_end(state) else ["go"]
+
+    def successors(self, state, action):
+        self.check_action(state, action)
+        return [Step(action, 1.0, self.REWARDS[state], state + 1)]
+
+    def discount(self):
+        return self.GAMMA
+
+    def states(self):
+        return list(range(len(self.REWARDS) + 1))
+
+
+@pytest.fixture
+def chain() -> DiscountedChain:
+    """A deterministic MDP with discount 0.5 whose every rollout has utility 3."""
+    return DiscountedChain()

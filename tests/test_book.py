@@ -1,0 +1,121 @@
+"""The book builds the way `make book` builds it, shows its executed results, and a rebuild executes nothing."""
+
+import re
+import shlex
+import subprocess
+import sys
+from html.parser import HTMLParser
+from pathlib import Path
+
+import pytest
+
+from rlcourse import FlakyTramMDP, value_iteration
+
+ANSI_COLOUR = re.compile(r"\x1b\[[0-9;]*m")
+
+
+def book_flags(repo_root):
+    """The jupyter-book flags of the Makefile's BOOK_FLAGS line, so the test builds exactly as `make book` does."""
+    match = re.search(r"^BOOK_FLAGS\s*:?=(.*)$", (repo_root / "Makefile").read_text(), flags=re.MULTILINE)
+    assert match, "the Makefile defines BOOK_FLAGS"
+    return shlex.split(match.group(1))
+
+
+def build_book(repo_root, *extra_flags):
+    """Run `jupyter-book build . <BOOK_FLAGS>` from the repository root with the jupyter-book installed next to
+    this Python; return its exit code and its output (stdout and stderr together, colour codes removed)."""
+    jupyter_book = Path(sys.executable).parent / "jupyter-book"
+    result = subprocess.run(
+        [str(jupyter_book), "build", ".", *book_flags(repo_root), *extra_flags],
+        cwd=repo_root,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        timeout=600,
+    )
+    return result.returncode, ANSI_COLOUR.sub("", result.stdout)
+
+
+def cache_records(repo_root):
+    """(id, hash of the code, time of execution) of every notebook in the build's jupyter-cache."""
+    from jupyter_cache import get_cache
+
+    cache = get_cache(str(repo_root / "_build" / ".jupyter_cache"))
+    return sorted((record.pk, record.hashkey, record.created) for record in cache.list_cache_records())
+
+
+class PageParser(HTMLParser):
+    """Collects the <img> tags, the <meta http-equiv="refresh"> target and the visible text of a page."""
+
+    def __init__(self):
+        super().__init__()
+        self.images, self.refresh, self.text = [], None, []
+
+    def handle_starttag(self, tag, attrs):
+        attrs = dict(attrs)
+        if tag == "img":
+            self.images.append(attrs)
+        if tag == "meta" and (attrs.get("http-equiv") or "").lower() == "refresh":
+            self.refresh = attrs["content"].split("url=", 1)[1].strip()
+
+    def handle_data(self, data):
+        self.text.append(data)
+
+
+def parse(path):
+    """The PageParser of the HTML file at `path`."""
+    parser = PageParser()
+    parser.feed(path.read_text(encoding="utf-8"))
+    return parser
+
+
+@pytest.mark.book
+def test_book_builds_and_rebuilds_without_executing(repo_root):
+    """`make book`'s command builds the book; the landing page shows the tram figure (with alt text) and the
+    optimal start value glued from an executed cell; building again executes no notebook.
+
+    How "executed no notebook" is detected. myst-nb (execution mode `cache`) logs "Executing notebook ..."
+    whenever it runs a notebook, and every successful run adds a record, with a fresh timestamp, to
+    jupyter-cache in _build/.jupyter_cache. So a rebuild executed nothing when its output has no such line
+    and the cache records (id, code hash, creation time) are unchanged. Two rebuilds are checked:
+      1. the Makefile's command again, which is what a second `make book` runs (Sphinx sees no changed
+         page and reads nothing);
+      2. the same with --all, which makes Sphinx read every page again, so each notebook does reach myst-nb
+         and only the cache can prevent its execution; there the log must say "Using cached notebook".
+    """
+    # The first build: executes every chapter unless the cache already holds it.
+    code, output = build_book(repo_root)
+    assert code == 0, output[-5000:]
+
+    html = repo_root / "_build" / "html"
+    index = html / "index.html"
+    assert index.exists(), output[-2000:]
+    landing = parse(index)
+    page = index if landing.refresh is None else html / landing.refresh  # index.html redirects to the root page
+    content = parse(page)
+
+    tram_figures = [img for img in content.images if "tram" in (img.get("alt") or "").lower()]
+    assert len(tram_figures) == 1, f"one tram figure with alt text expected on {page.name}: {content.images}"
+    assert (page.parent / tram_figures[0]["src"]).is_file(), "the figure's image file is in the built book"
+
+    mdp = FlakyTramMDP(6, 0.1)
+    start_value = f"{value_iteration(mdp).values[mdp.start_state()]:.4f}"
+    assert start_value == "-4.2222"
+    assert start_value in "".join(content.text), "the optimal start value is shown on the page"
+    assert start_value not in (repo_root / "book" / "intro.md").read_text(), "it is glued, not typed in"
+
+    records = cache_records(repo_root)
+    assert records, "the executed notebooks are stored in jupyter-cache"
+
+    # A second `make book`: nothing changed, nothing executed.
+    code, output = build_book(repo_root)
+    assert code == 0, output[-5000:]
+    assert "Executing notebook" not in output, output[-5000:]
+    assert cache_records(repo_root) == records
+
+    # Every page read again: served from the cache, still nothing executed.
+    code, output = build_book(repo_root, "--all")
+    assert code == 0, output[-5000:]
+    assert "Using cached notebook" in output, output[-5000:]
+    assert "Executing notebook" not in output, output[-5000:]
+    assert cache_records(repo_root) == records
