@@ -46,12 +46,15 @@ class StudentResult:
     isolation: which sandbox was in force while this submission ran.
     notes: remarks about the submission as a whole (a duplicated cell, a locked cell
         that was edited and restored, output that was cut off), shown in the feedback.
+    failure: why the submission could not be graded at all (an unreadable notebook),
+        or "" when it was graded; exports report such a student as "grading failed".
     """
 
     student_id: str
     parts: dict[str, PartResult] = field(default_factory=dict)
     isolation: str = ""
     notes: list[str] = field(default_factory=list)
+    failure: str = ""
 
     @property
     def score(self) -> float:

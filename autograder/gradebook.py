@@ -1,0 +1,330 @@
+"""Scores into nbgrader's gradebook, so that `nbgrader export` and formgrader keep working.
+
+nbgrader's own autograder writes the gradebook in two steps, and this module does both
+the way nbgrader does:
+
+* `ensure_assignment` is `nbgrader generate_assignment`'s database half: it runs
+  nbgrader's own preprocessors (LockCells, ClearSolutions, ClearOutput,
+  CheckCellMetadata, ComputeChecksums, SaveCells) over the instructor's source, so the
+  assignment, its notebook, grade cells (max_score = points), solution cells, task cells
+  and source cells (the student version of every nbgrader cell, hidden tests kept) are
+  exactly the rows generate_assignment would write.
+* `record` is `nbgrader autograde`'s SaveAutoGrades: it sets each grade's auto_score.
+
+`record` differs from nbgrader in one way on purpose: nbgrader commits after every
+row, so an interrupt can leave a student half-written. Here everything for one student
+(student, submission, submitted notebook, grades, comments) is one transaction: a
+student is either fully recorded or untouched, and no other student's rows are ever
+written. Scores are only ever auto_score: an instructor's manual_score from formgrader
+is kept (nbgrader shows manual_score when it is set) and, as nbgrader does, such a
+grade is flagged as needing manual grading so that the instructor reviews it.
+
+formgrader lists these scores as they are; to open one submission it also reads the
+notebook in `<course>/autograded/<id>/<assignment>/`, which this module does not write.
+
+Concurrency: every call opens its own connection and closes it. Calls in one process
+(grader threads) take a lock per database, so they never race SQLite's single writer;
+other processes (formgrader, a second grader) are waited for with SQLite's busy timeout.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Iterator
+
+import nbformat
+from alembic.script import ScriptDirectory
+from nbgrader.api import (
+    Base,
+    Comment,
+    Gradebook,
+    Grade,
+    MissingEntry,
+    Notebook,
+    Student,
+    SubmittedAssignment,
+    SubmittedNotebook,
+)
+from nbgrader.dbutil import ALEMBIC_DIR
+from nbgrader.nbgraderformat import ValidationError
+from nbgrader.preprocessors import (
+    CheckCellMetadata,
+    ClearOutput,
+    ClearSolutions,
+    ComputeChecksums,
+    LockCells,
+    SaveCells,
+)
+from sqlalchemy import create_engine, inspect, text
+from sqlalchemy.engine import make_url
+from traitlets.config import Config
+
+from .results import PartResult, StudentResult
+
+#: Seconds to wait for another process's write lock before giving up.
+SQLITE_BUSY_TIMEOUT = 30.0
+
+#: nbgrader's course id when none is configured (CourseDirectory.course_id).
+DEFAULT_COURSE_ID = ""
+
+#: generate_assignment's preprocessors up to SaveCells, in its order. The ones before
+#: LockCells (header/footer, autotest instantiation) do not touch nbgrader cells here.
+_SAVE_CELLS_PIPELINE = (LockCells, ClearSolutions, ClearOutput, CheckCellMetadata, ComputeChecksums, SaveCells)
+
+
+class GradebookError(Exception):
+    """The gradebook cannot take these scores; the message says why and what to do."""
+
+
+def db_url(course_dir: Path) -> str:
+    """The gradebook of `course_dir` as nbgrader names it: sqlite:///<absolute path>/gradebook.db."""
+    return f"sqlite:///{(Path(course_dir) / 'gradebook.db').resolve()}"
+
+
+# --- the assignment -----------------------------------------------------------------
+
+def ensure_assignment(
+    assignment: str,
+    notebook: str,
+    source: Path,
+    db_url: str,
+    *,
+    course_id: str = DEFAULT_COURSE_ID,
+    config: Config | None = None,
+) -> None:
+    """Create or update `assignment` and its notebook `notebook` (the file name without
+    .ipynb) from the instructor's `source` notebook, as `nbgrader generate_assignment`
+    does; running it again is harmless.
+
+    config: the course's nbgrader configuration, if it changes ClearSolutions' stubs, so
+        that source cells and checksums match the released notebook exactly.
+    Raises GradebookError if the source adds or removes nbgrader cells while the
+    gradebook holds submissions (nbgrader refuses that too: the old grades would no
+    longer add up); changed points are fine.
+    """
+    source = Path(source)
+    if not source.is_file():
+        raise GradebookError(f"the source notebook {source} does not exist")
+    nb = nbformat.read(source, as_version=4)
+    resources = {"nbgrader": {"assignment": assignment, "notebook": notebook, "db_url": _with_busy_timeout(db_url)}}
+    with _writing(db_url):
+        with _open(db_url, course_id) as gb:
+            gb.update_or_create_assignment(assignment)
+        try:
+            for step in _SAVE_CELLS_PIPELINE:
+                nb, resources = step(config=config or Config()).preprocess(nb, resources)
+        except (RuntimeError, ValidationError) as error:
+            raise GradebookError(f"cannot update {assignment}/{notebook} in the gradebook: {error}") from None
+
+
+def _has_notebook(db_url: str, course_id: str, assignment: str, notebook: str) -> bool:
+    with _open(db_url, course_id) as gb:
+        try:
+            gb.find_notebook(notebook, assignment)
+        except MissingEntry:
+            return False
+        return True
+
+
+# --- one student's scores -----------------------------------------------------------
+
+def record(
+    result: StudentResult,
+    *,
+    assignment: str,
+    notebook: str,
+    source: Path,
+    db_url: str,
+    course_id: str = DEFAULT_COURSE_ID,
+) -> None:
+    """Write `result` as the student's autograded scores, in one transaction.
+
+    The student and the submission are created if needed; recording a student again
+    replaces their auto scores, so a regrade gives the same rows. Every graded part
+    must be a grade cell of the notebook, with the same points. A grade cell that the
+    result does not score (or every cell, when the submission could not be graded at
+    all, `result.failure`) gets no auto score and is flagged for manual grading, so
+    formgrader shows it to the instructor.
+
+    source: the instructor's source notebook; the assignment is created from it if the
+        gradebook does not have it yet (see `ensure_assignment`).
+    """
+    with _writing(db_url):
+        if not _has_notebook(db_url, course_id, assignment, notebook):
+            ensure_assignment(assignment, notebook, source, db_url, course_id=course_id)
+        with _open(db_url, course_id) as gb:
+            nb = gb.find_notebook(notebook, assignment)
+            parts = {} if result.failure else result.parts
+            _check_parts(parts, nb)
+            try:
+                _write_student(gb.db, result.student_id, nb, parts)
+                gb.db.commit()
+            except BaseException:  # KeyboardInterrupt too: nothing of this student is kept
+                gb.db.rollback()
+                raise
+
+
+def _check_parts(parts: dict[str, PartResult], nb: Notebook) -> None:
+    """Refuse scores the gradebook has no cell for, or with other points than the cell,
+    before anything is written: nbgrader's totals add up the cells' max_score."""
+    cells = {cell.name: cell for cell in nb.grade_cells}
+    unknown = sorted(set(parts) - set(cells))
+    if unknown:
+        raise GradebookError(
+            f"parts {', '.join(unknown)} are not grade cells of {nb.assignment.name}/{nb.name} "
+            f"(its grade cells: {', '.join(sorted(cells)) or 'none'}); run ensure_assignment with the current source"
+        )
+    for grade_id, part in parts.items():
+        if not math.isclose(part.max_score, cells[grade_id].max_score):
+            raise GradebookError(
+                f"part {grade_id} is worth {part.max_score:g} points in the result but "
+                f"{cells[grade_id].max_score:g} in the gradebook; run ensure_assignment with the current source"
+            )
+
+
+def _write_student(db, student_id: str, nb: Notebook, parts: dict[str, PartResult]) -> None:
+    """Every row of one student's submission of `nb`, in the open session, uncommitted."""
+    student = _student(db, student_id)
+    submission = _submission(db, nb, student)
+    submitted = _submitted_notebook(db, submission, nb)
+    for cell, grade in _grades(db, submitted, nb):
+        _set_grade(grade, parts.get(cell.name))
+
+
+def _student(db, student_id: str) -> Student:
+    student = db.get(Student, student_id)
+    if student is None:
+        student = Student(id=student_id)
+        db.add(student)
+    return student
+
+
+def _submission(db, nb: Notebook, student: Student) -> SubmittedAssignment:
+    submission = (
+        db.query(SubmittedAssignment)
+        .filter_by(assignment_id=nb.assignment.id, student_id=student.id)
+        .one_or_none()
+    )
+    if submission is None:
+        submission = SubmittedAssignment(assignment=nb.assignment, student=student)
+        db.add(submission)
+    return submission
+
+
+def _submitted_notebook(db, submission: SubmittedAssignment, nb: Notebook) -> SubmittedNotebook:
+    """The submitted notebook, created with an empty comment for every solution and
+    task cell, as nbgrader's add_submission mirrors the assignment."""
+    submitted = next((s for s in submission.notebooks if s.notebook_id == nb.id), None)
+    if submitted is None:
+        submitted = SubmittedNotebook(notebook=nb, assignment=submission)
+        db.add(submitted)
+        for cell in [*nb.solution_cells, *nb.task_cells]:
+            db.add(Comment(cell=cell, notebook=submitted))
+    return submitted
+
+
+def _grades(db, submitted: SubmittedNotebook, nb: Notebook) -> list[tuple]:
+    """(grade cell, its Grade row) for every grade cell, creating missing rows."""
+    existing = {grade.cell_id: grade for grade in submitted.grades}
+    pairs = []
+    for cell in nb.grade_cells:
+        grade = existing.get(cell.id)
+        if grade is None:
+            grade = Grade(cell=cell, notebook=submitted)
+            db.add(grade)
+        pairs.append((cell, grade))
+    return pairs
+
+
+def _set_grade(grade: Grade, part: PartResult | None) -> None:
+    """SaveAutoGrades' rule: the auto score, and a manual review flag when there is no
+    auto score or an instructor has set a manual score that now overrides it."""
+    grade.auto_score = None if part is None else float(part.score)
+    grade.needs_manual_grade = grade.auto_score is None or grade.manual_score is not None
+
+
+# --- reading ------------------------------------------------------------------------
+
+def students(db_url: str, *, course_id: str = DEFAULT_COURSE_ID) -> list[str]:
+    """The ids of every student in the gradebook, sorted; [] when there is no gradebook yet
+    (without creating one)."""
+    path = _sqlite_path(db_url)
+    if path is not None and not path.exists():
+        return []
+    with _open(db_url, course_id) as gb:
+        return sorted(student.id for student in gb.students)
+
+
+# --- connections --------------------------------------------------------------------
+
+_locks: dict[str, threading.RLock] = {}
+_locks_guard = threading.Lock()
+
+
+@contextmanager
+def _writing(db_url: str) -> Iterator[None]:
+    """Hold this process's write lock of `db_url`: SQLite has one writer at a time, and
+    threads that queue here never see 'database is locked'. Reentrant, so `record` can
+    call `ensure_assignment`."""
+    with _locks_guard:
+        lock = _locks.setdefault(db_url, threading.RLock())
+    with lock:
+        yield
+
+
+@contextmanager
+def _open(db_url: str, course_id: str) -> Iterator[Gradebook]:
+    """A gradebook on a connection of its own, closed afterwards."""
+    path = _sqlite_path(db_url)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    _create_if_missing(db_url)
+    gb = Gradebook(_with_busy_timeout(db_url), course_id=course_id)
+    try:
+        yield gb
+    finally:
+        gb.close()
+
+
+def _create_if_missing(db_url: str) -> None:
+    """Create an empty gradebook the way nbgrader's Gradebook() does (its tables, and
+    the alembic revision that `nbgrader db upgrade` starts from), unless it exists.
+
+    Gradebook() would do it too, but it asks for the revision by running the `alembic`
+    command, which is only on PATH when the virtualenv is activated; alembic's own
+    Python API gives the same revision without running anything.
+    """
+    path = _sqlite_path(db_url)
+    if path is not None and path.exists() and path.stat().st_size > 0:
+        return
+    engine = create_engine(_with_busy_timeout(db_url))
+    try:
+        with engine.begin() as connection:
+            if inspect(connection).get_table_names():
+                return
+            Base.metadata.create_all(connection)
+            connection.execute(text("CREATE TABLE alembic_version (version_num VARCHAR(32) NOT NULL)"))
+            connection.execute(text("INSERT INTO alembic_version (version_num) VALUES (:head)"),
+                               {"head": ScriptDirectory(ALEMBIC_DIR).get_current_head()})
+    finally:
+        engine.dispose()
+
+
+def _with_busy_timeout(db_url: str) -> str:
+    """`db_url` with SQLite's busy timeout set (unless it sets one), so that a write
+    waits for formgrader or another grader instead of failing at once."""
+    url = make_url(db_url)
+    if url.get_backend_name() != "sqlite" or "timeout" in url.query:
+        return db_url
+    return url.update_query_dict({"timeout": str(SQLITE_BUSY_TIMEOUT)}).render_as_string(hide_password=False)
+
+
+def _sqlite_path(db_url: str) -> Path | None:
+    """The file of a file-backed SQLite URL, else None."""
+    url = make_url(db_url)
+    if url.get_backend_name() != "sqlite" or not url.database or url.database == ":memory:":
+        return None
+    return Path(url.database)

@@ -1,0 +1,499 @@
+"""From notebooks to the program the worker runs.
+
+`load_assignment` reads the instructor's source notebook (solutions/<name>/<name>.ipynb)
+into an `Assignment`: its cells in order, each classified by its nbgrader metadata, and
+its graded parts (the test cells) with their points.
+
+`build_program` turns a student's submission into a `Program`: the list of code cells
+the worker runs, in order. The source decides the order and the given code:
+
+- a given (locked) code cell contributes the instructor's source, whatever the
+  submission holds in its place (an edited or deleted copy is noted and undone);
+- an answer cell contributes the submission's cell with the same grade_id;
+- test cells contribute nothing (the hidden tests run in the grader, not in the worker),
+  and neither do markdown cells or the instructor's ungraded code cells (demos, plots);
+- code cells the student added are kept, right after the source cell that precedes
+  them in the submission (usually the answer cell they belong to).
+
+IPython syntax (`%magic`, `!shell`) is removed from the student's cells, because the
+worker runs plain Python. Nothing here executes any code. A submission that cannot be
+read raises `SubmissionError` with a message that says what to fix.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import tokenize
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import nbformat
+
+NBFORMAT_MAJOR = 4
+KINDS = ("given", "answer", "test", "markdown", "other")
+
+# Cell magics whose body is Python: only the magic line is removed. A cell under any
+# other cell magic (%%bash, %%writefile, %%html, ...) is not Python and is left out.
+PYTHON_CELL_MAGICS = frozenset({"time", "timeit", "capture", "prun", "debug"})
+
+
+class SubmissionError(ValueError):
+    """The submission cannot be turned into a program; the message says why and what to fix."""
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One cell of the source notebook.
+
+    kind: "given" (locked code, run as the instructor wrote it), "answer" (the student
+        writes it), "test" (a graded test cell), "markdown", or "other" (any other cell:
+        an ungraded code cell such as a demo or a plot, or a raw cell).
+    grade_id: nbgrader's grade_id, or None for a cell without nbgrader metadata.
+    points: the points of a test cell, else None.
+    """
+
+    index: int
+    kind: str
+    cell_type: str
+    grade_id: str | None
+    source: str
+    points: float | None = None
+
+
+@dataclass(frozen=True)
+class Part:
+    """A graded part: one test cell of the source."""
+
+    grade_id: str
+    points: float
+
+
+@dataclass(frozen=True)
+class Assignment:
+    """The instructor's source notebook of one assignment."""
+
+    name: str
+    path: Path
+    cells: tuple[Cell, ...]
+
+    @property
+    def parts(self) -> list[Part]:
+        """The test cells in notebook order, with their points."""
+        return [Part(c.grade_id, c.points) for c in self.cells if c.kind == "test"]
+
+    @property
+    def total_points(self) -> float:
+        return sum(part.points for part in self.parts)
+
+    @property
+    def grade_ids(self) -> set[str]:
+        """Every grade_id the source knows."""
+        return {c.grade_id for c in self.cells if c.grade_id is not None}
+
+    def cells_of(self, kind: str) -> list[Cell]:
+        if kind not in KINDS:
+            raise ValueError(f"unknown cell kind {kind!r}; kinds are {KINDS}")
+        return [c for c in self.cells if c.kind == kind]
+
+    def cell(self, grade_id: str) -> Cell:
+        """The source cell with this grade_id (KeyError if there is none)."""
+        for c in self.cells:
+            if c.grade_id == grade_id:
+                return c
+        raise KeyError(f"{self.name} has no cell with grade_id {grade_id!r}")
+
+
+@dataclass
+class Program:
+    """What the worker runs.
+
+    cells: the code of each cell, in the order to run them.
+    answers: grade_id -> the submission's code for each answer cell it has (after
+        IPython lines are removed); an answer cell that is missing is absent.
+    notes: what was noticed and done about the submission, for the feedback.
+    origins: for each of `cells`, where it came from ("given imports",
+        "answer answer_sarsa", "added cell 12"), for messages about errors.
+    """
+
+    cells: list[str]
+    answers: dict[str, str]
+    notes: list[str]
+    origins: list[str] = field(default_factory=list)
+
+
+# --- nbgrader metadata ------------------------------------------------------------
+
+def _nbgrader_meta(cell) -> dict | None:
+    """The cell's nbgrader metadata as a dict with a string grade_id, or None if it has
+    none (or it is not usable: then the cell counts as one without metadata)."""
+    metadata = cell.get("metadata")
+    meta = metadata.get("nbgrader") if isinstance(metadata, dict) else None
+    if not isinstance(meta, dict):
+        return None
+    grade_id = meta.get("grade_id")
+    if not isinstance(grade_id, str) or not grade_id:
+        return None
+    return meta
+
+
+def _kind(cell, meta: dict | None) -> str:
+    if cell.cell_type == "markdown":
+        return "markdown"
+    if cell.cell_type != "code" or meta is None:
+        return "other"
+    if meta.get("solution"):
+        return "answer"
+    if meta.get("grade"):
+        return "test"
+    if meta.get("locked"):
+        return "given"
+    return "other"
+
+
+def _points(meta: dict) -> float:
+    points = meta.get("points", 0)
+    try:
+        return float(points)
+    except (TypeError, ValueError):
+        raise ValueError(f"test cell {meta['grade_id']!r} has points {points!r}, which is not a number") from None
+
+
+def load_assignment(source: str | Path) -> Assignment:
+    """Read the instructor's source notebook `source` (a path; the assignment is named
+    after the file) into an Assignment. A problem here is the instructor's: it raises
+    ValueError (duplicate grade_ids, a test cell without points, an unreadable file)."""
+    path = Path(source)
+    try:
+        nb = _read_notebook(path)
+    except SubmissionError as error:
+        raise ValueError(f"the source notebook cannot be read: {error}") from None
+    cells, seen = [], set()
+    for index, cell in enumerate(nb.cells):
+        meta = _nbgrader_meta(cell)
+        kind = _kind(cell, meta)
+        grade_id = meta["grade_id"] if meta is not None else None
+        if grade_id is not None:
+            if grade_id in seen:
+                raise ValueError(f"{path}: the grade_id {grade_id!r} is used by more than one cell")
+            seen.add(grade_id)
+        points = _points(meta) if kind == "test" else None
+        cells.append(Cell(index, kind, cell.cell_type, grade_id, cell.source, points))
+    return Assignment(path.stem, path, tuple(cells))
+
+
+# --- reading a submission -----------------------------------------------------------
+
+def _read_notebook(path: Path) -> nbformat.NotebookNode:
+    """Read and validate a notebook file, or raise SubmissionError saying what is wrong."""
+    if not path.exists():
+        raise SubmissionError(f"{path.name} does not exist; submit the .ipynb file of the assignment")
+    if not path.is_file():
+        raise SubmissionError(f"{path.name} is not a file (a folder?); submit the .ipynb file itself")
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError:
+        raise SubmissionError(
+            f"{path.name} is not a text file (not UTF-8), so it is not a Jupyter notebook; "
+            "submit the .ipynb file that Jupyter saved (File > Download in Jupyter or Colab)"
+        ) from None
+    except OSError as error:
+        raise SubmissionError(f"{path.name} cannot be read: {error.strerror}") from None
+    if not text.strip():
+        raise SubmissionError(f"{path.name} is empty; save the notebook in Jupyter and submit it again")
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise SubmissionError(
+            f"{path.name} is not valid JSON (line {error.lineno}, column {error.colno}: {error.msg}), so Jupyter "
+            "cannot open it either; was it edited by hand or cut off? Submit the .ipynb file as Jupyter saved it"
+        ) from None
+    if not isinstance(data, dict) or "cells" not in data and "worksheets" not in data:
+        raise SubmissionError(
+            f"{path.name} is JSON but not a Jupyter notebook (it has no cells); submit the assignment's .ipynb file"
+        )
+    major = data.get("nbformat")
+    if major != NBFORMAT_MAJOR:
+        raise SubmissionError(
+            f"{path.name} is a notebook in format version {major!r}, but version {NBFORMAT_MAJOR} is needed; "
+            "open it in a current Jupyter (or Colab) and save it again, or start from the exercise notebook"
+        )
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # e.g. missing cell ids, which nbformat fills in
+            nb = nbformat.reads(text, as_version=NBFORMAT_MAJOR)
+            nbformat.validate(nb)
+    except nbformat.ValidationError as error:
+        where = "/".join(str(p) for p in getattr(error, "absolute_path", ()) or ())
+        raise SubmissionError(
+            f"{path.name} is not a valid notebook ({error.message}{f' at {where}' if where else ''}); "
+            "save it again in Jupyter, or copy your answers into a fresh copy of the exercise notebook"
+        ) from None
+    except Exception as error:  # nbformat raises various errors for malformed structures
+        raise SubmissionError(
+            f"{path.name} is not a valid notebook ({type(error).__name__}: {error}); "
+            "save it again in Jupyter, or copy your answers into a fresh copy of the exercise notebook"
+        ) from None
+    return nb
+
+
+# --- IPython syntax -------------------------------------------------------------------
+
+def _statement_rows(source: str, masked: set[int]) -> set[int]:
+    """Tokenize `source` with the lines in `masked` (1-based) replaced by `pass`; return
+    the masked rows that are then statements of their own (outside brackets and
+    strings). Rows after a point where tokenizing fails are not returned."""
+    lines = source.splitlines(keepends=True)
+    for row in masked:
+        line = lines[row - 1]
+        indent = line[: len(line) - len(line.lstrip())]
+        lines[row - 1] = indent + "pass" + ("\n" if line.endswith("\n") else "")
+    confirmed: set[int] = set()
+    depth, at_start = 0, True
+    try:
+        for tok in tokenize.generate_tokens(io.StringIO("".join(lines)).readline):
+            if tok.type in (tokenize.NEWLINE, tokenize.INDENT, tokenize.DEDENT):
+                at_start = True
+                continue
+            if tok.type in (tokenize.NL, tokenize.COMMENT, tokenize.ENDMARKER):
+                continue
+            row = tok.start[0]
+            if at_start and depth == 0 and row in masked and tok.type == tokenize.NAME and tok.string == "pass":
+                confirmed.add(row)
+            at_start = False
+            if tok.type == tokenize.OP and tok.string in ("(", "[", "{"):
+                depth += 1
+            elif tok.type == tokenize.OP and tok.string in (")", "]", "}"):
+                depth = max(0, depth - 1)
+    except (tokenize.TokenError, SyntaxError):  # IndentationError is a SyntaxError
+        pass
+    return confirmed
+
+
+def _magic_rows(source: str) -> set[int]:
+    """The rows (1-based) holding an IPython line magic or shell command: lines that
+    start with % or ! where a Python statement would start (not inside a string or
+    brackets, so `x = (a\\n% b)` is left alone)."""
+    candidates = {
+        row for row, line in enumerate(source.splitlines(), start=1) if line.lstrip().startswith(("%", "!"))
+    }
+    believed = set(candidates)
+    while True:
+        confirmed = _statement_rows(source, believed)
+        if confirmed == believed:
+            return believed
+        # Drop the first row that is not confirmed (it is part of an expression, or
+        # masking it broke the code) and try again with the rest.
+        believed.discard(min(believed - confirmed))
+
+
+def cell_magic(source: str) -> str | None:
+    """The name of the cell magic the cell starts with (`%%time` -> "time"), or None."""
+    first = next((line.strip() for line in source.splitlines() if line.strip()), "")
+    if not first.startswith("%%"):
+        return None
+    return first[2:].split(maxsplit=1)[0] if first[2:].strip() else ""
+
+
+def strip_ipython(source: str) -> tuple[str | None, list[str]]:
+    """Remove IPython syntax from a cell and return (the new source, the removed lines).
+
+    A cell magic whose body is Python (%%time, %%capture, ...) loses its first line; a
+    cell under any other cell magic (%%bash, %%writefile, ...) is not Python, and None
+    is returned instead of a source. Line magics and shell commands (`%pip ...`,
+    `!ls`) are replaced by `pass`, so that the line numbers stay the same.
+    """
+    removed: list[str] = []
+    magic = cell_magic(source)
+    if magic is not None:
+        lines = source.splitlines(keepends=True)
+        first = next(i for i, line in enumerate(lines) if line.strip())
+        removed.append(lines[first].strip())
+        if magic not in PYTHON_CELL_MAGICS:
+            return None, removed
+        lines[first] = "\n" if lines[first].endswith("\n") else ""
+        source = "".join(lines)
+    rows = _magic_rows(source)
+    if rows:
+        lines = source.splitlines(keepends=True)
+        for row in sorted(rows):
+            line = lines[row - 1]
+            removed.append(line.strip())
+            indent = line[: len(line) - len(line.lstrip())]
+            lines[row - 1] = indent + "pass  # IPython line removed" + ("\n" if line.endswith("\n") else "")
+        source = "".join(lines)
+    return source, removed
+
+
+# --- building the program ---------------------------------------------------------------
+
+def _describe(grade_id: str | None, position: int) -> str:
+    return f"cell {position + 1}" + (f" ({grade_id})" if grade_id else "")
+
+
+def build_program(assignment: Assignment, submission_path: str | Path) -> Program:
+    """Turn the submission at `submission_path` into the program the worker runs
+    (see the module docstring for the rules). Raises SubmissionError if the file is
+    not a readable notebook of this assignment; never executes anything."""
+    path = Path(submission_path)
+    nb = _read_notebook(path)
+    known = {c.grade_id: c for c in assignment.cells if c.grade_id is not None}
+
+    # Where each submission cell belongs: the source cell with its grade_id, or (for a
+    # code cell the student added) after the source cell that precedes it.
+    copies: dict[str, list[tuple[int, object]]] = {}
+    added_after: dict[int | None, list[tuple[int, object]]] = {}
+    anchor: int | None = None  # the source index of the last known cell seen so far
+    for position, cell in enumerate(nb.cells):
+        meta = _nbgrader_meta(cell)
+        grade_id = meta["grade_id"] if meta is not None else None
+        if grade_id in known:
+            copies.setdefault(grade_id, []).append((position, cell))
+            anchor = known[grade_id].index
+        elif cell.cell_type == "code" and cell.source.strip():
+            added_after.setdefault(anchor, []).append((position, cell))
+
+    if not copies:
+        found = sorted({m["grade_id"] for m in map(_nbgrader_meta, nb.cells) if m is not None})
+        other = f" (its graded cells are {', '.join(found)})" if found else ""
+        raise SubmissionError(
+            f"{path.name} has none of the cells of {assignment.name}{other}; is it the notebook of another "
+            f"assignment, or a new notebook? Put your answers into the exercise notebook {assignment.name}.ipynb "
+            "and submit that"
+        )
+
+    cells: list[str] = []
+    origins: list[str] = []
+    answers: dict[str, str] = {}
+    notes: list[str] = []
+
+    def add_student_cell(position: int, cell, origin: str, added: str | None = None) -> str | None:
+        """Append the student's cell (IPython syntax removed) and return its source, or
+        None if it is not Python. `added` says where an added cell runs, for its note."""
+        grade_id = (_nbgrader_meta(cell) or {}).get("grade_id")
+        source, removed = strip_ipython(cell.source)
+        if source is None:
+            what = f"cell {position + 1} (a code cell you added)" if added else _describe(grade_id, position)
+            notes.append(
+                f"{what} starts with the cell magic {removed[0]!r}, so it is not Python; the grader runs "
+                "plain Python and left the cell out"
+            )
+            return None
+        if added:
+            notes.append(f"cell {position + 1} of your notebook is a code cell you added; it runs {added}")
+        if removed:
+            notes.append(
+                f"IPython syntax removed from {_describe(grade_id, position)}: {'; '.join(removed)} "
+                "(the grader runs plain Python; magics and shell commands do not run)"
+            )
+        cells.append(source)
+        origins.append(origin)
+        return source
+
+    def runs_after(anchor: int | None) -> str:
+        """Where a cell added after the source cell `anchor` runs, in words."""
+        for source_cell in reversed(assignment.cells[: anchor + 1] if anchor is not None else ()):
+            if source_cell.kind == "answer":
+                return f"after answer cell {source_cell.grade_id}"
+            if source_cell.kind == "given":
+                return f"after locked cell {source_cell.grade_id}"
+        return "before the notebook's own code"
+
+    def add_added_cells(anchor: int | None) -> None:
+        for position, cell in added_after.get(anchor, []):
+            add_student_cell(position, cell, f"added cell {position + 1}", added=runs_after(anchor))
+
+    add_added_cells(None)
+    for source_cell in assignment.cells:
+        grade_id = source_cell.grade_id
+        found = copies.get(grade_id, []) if grade_id is not None else []
+        if source_cell.kind == "given":
+            cells.append(source_cell.source)
+            origins.append(f"given {grade_id}")
+            code_copies = [cell for _, cell in found if cell.cell_type == "code"]
+            if not found:
+                notes.append(f"locked cell {grade_id} is missing from your notebook; the original was used")
+            elif any(cell.source.rstrip() != source_cell.source.rstrip() for _, cell in found) or not code_copies:
+                notes.append(f"locked cell {grade_id} was changed in your notebook; the original was used instead")
+            elif len(found) > 1:
+                notes.append(f"locked cell {grade_id} appears {len(found)} times in your notebook; it runs once")
+        elif source_cell.kind == "answer":
+            code_copies = [(position, cell) for position, cell in found if cell.cell_type == "code"]
+            if not code_copies:
+                if found:
+                    cell_type = found[0][1].cell_type
+                    notes.append(
+                        f"answer cell {grade_id} is missing: it was changed into a {cell_type} cell, so its code "
+                        "does not run; change it back to a code cell"
+                    )
+                else:
+                    notes.append(f"answer cell {grade_id} is missing from your notebook; the parts that need it score 0")
+            else:
+                if len(found) > 1:
+                    first = code_copies[0][0]
+                    notes.append(
+                        f"answer cell {grade_id} appears {len(found)} times in your notebook; the first copy "
+                        f"(cell {first + 1}) is used and the others are ignored"
+                    )
+                position, cell = code_copies[0]
+                source = add_student_cell(position, cell, f"answer {grade_id}")
+                if source is not None:
+                    answers[grade_id] = source
+                    if not source.strip():
+                        notes.append(f"answer cell {grade_id} is empty in your notebook")
+        elif source_cell.kind == "other" and source_cell.cell_type == "code" and grade_id is not None:
+            if any(cell.source.rstrip() != source_cell.source.rstrip() for _, cell in found):
+                notes.append(
+                    f"cell {grade_id} is not graded and does not run in the grader; your changes to it are ignored"
+                )
+        add_added_cells(source_cell.index)
+    return Program(cells, answers, notes, origins)
+
+
+# --- keeping stored notebooks clean -------------------------------------------------------
+
+# Cell metadata that records how a cell was last run or shown, not what it is.
+VOLATILE_CELL_METADATA = ("collapsed", "scrolled", "execution", "ExecuteTime")
+
+
+def strip_notebook(path: str | Path) -> bool:
+    """Remove from the notebook file at `path`, in place, everything that running or
+    viewing it adds: outputs, execution counts, timing and view metadata, and the
+    kernel's language details (only language_info.name is kept). nbgrader metadata
+    and cell ids are kept. Return whether the file changed (it is only rewritten then)."""
+    path = Path(path)
+    before = path.read_text(encoding="utf-8")
+    nb = nbformat.reads(before, as_version=NBFORMAT_MAJOR)
+    for cell in nb.cells:
+        if cell.cell_type == "code":
+            cell.outputs = []
+            cell.execution_count = None
+        for key in VOLATILE_CELL_METADATA:
+            cell.metadata.pop(key, None)
+    language = nb.metadata.get("language_info")
+    if isinstance(language, dict):
+        nb.metadata["language_info"] = {"name": language["name"]} if "name" in language else {}
+    after = nbformat.writes(nb) + "\n"
+    if after == before:
+        return False
+    path.write_text(after, encoding="utf-8")
+    return True
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m autograder.notebook --strip NOTEBOOK...`: strip stored notebooks in place."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m autograder.notebook", description=main.__doc__)
+    parser.add_argument("--strip", nargs="+", metavar="NOTEBOOK", required=True,
+                        help="notebooks to strip of outputs, execution counts and run metadata")
+    args = parser.parse_args(argv)
+    for notebook in args.strip:
+        if strip_notebook(notebook):
+            print(f"stripped {notebook}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
