@@ -25,12 +25,13 @@ $(STAMP): requirements.txt pyproject.toml
 	$(BIN)/python -m pip install --quiet --no-deps -e .
 	touch $(STAMP)
 
-book: $(STAMP) _build/.rlcourse-stamp  ## Build the book into _build/html (every chapter executed, warnings are errors)
+book: $(STAMP) _build/.inputs-stamp  ## Build the book into _build/html (every chapter executed, warnings are errors)
 	$(BIN)/jupyter-book build . $(BOOK_FLAGS)
 
-# The execution cache keys on each page's own code only: when the library the pages
-# import changes, forget the cached outputs so every number is computed afresh.
-_build/.rlcourse-stamp: $(wildcard rlcourse/*.py)
+# The execution cache keys on each page's own code only: when what the pages import
+# changes (the library, the book's helpers, the reference solutions), forget the
+# cached outputs so every number is computed afresh.
+_build/.inputs-stamp: $(wildcard rlcourse/*.py book/*.py solutions/*/*.ipynb)
 	rm -rf _build/.jupyter_cache
 	mkdir -p _build && touch $@
 

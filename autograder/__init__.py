@@ -1,0 +1,1 @@
+"""The trusted grader of the course module (instructor side; see README.md here)."""

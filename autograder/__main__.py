@@ -1,0 +1,197 @@
+"""The instructor's command line.
+
+    python -m autograder grade ASSIGNMENT [PATH ...] [--student ID] [--workers N] [--seed N] [--json FILE]
+    python -m autograder export --format csv|gradescope [--assignment A] [--output PATH] ...
+
+`grade` exits 0 whenever grading ran, whatever the students scored, and non-zero
+with a message that says what to fix for a bad path, an unknown assignment or a
+bad option.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import threading
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+from pathlib import Path
+
+from tqdm import tqdm
+
+from . import config, export, feedback, gradebook, reports
+from .grader import AssignmentKit, Grader, GraderError
+from .results import report_json
+from .submissions import SubmissionPathError, open_submissions
+
+
+class UsageError(Exception):
+    """A bad option or path: printed as it is, exit status 2."""
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected at least 1, got {value}")
+    return value
+
+
+def parser() -> argparse.ArgumentParser:
+    top = argparse.ArgumentParser(prog="python -m autograder", description="The trusted grader of the course module.")
+    commands = top.add_subparsers(dest="command", required=True)
+
+    grade = commands.add_parser("grade", help="grade submissions of one assignment")
+    grade.add_argument("assignment", help=f"one of: {', '.join(config.ASSIGNMENTS)}")
+    grade.add_argument("paths", nargs="*", type=Path,
+                       help="notebooks, folders or LMS zips, one student each; default: nbgrader's submitted/ folder")
+    grade.add_argument("--student", help="grade only this student (or name the student of a single notebook)")
+    grade.add_argument("--workers", type=positive_int, default=1, help="submissions graded at once (default 1)")
+    grade.add_argument("--seed", type=int, default=0, help="seed of every random choice the hidden tests make")
+    grade.add_argument("--json", type=Path, help="also write the scores to this JSON file")
+    grade.add_argument("--course", type=Path, default=config.COURSE_DIR, help="nbgrader's course folder")
+
+    exporter = commands.add_parser("export", help="export grades as CSV or Gradescope results.json")
+    exporter.add_argument("--format", choices=("csv", "gradescope"), required=True)
+    exporter.add_argument("--assignment", default=None, help="the assignment (default: the only one graded)")
+    exporter.add_argument("--output", type=Path, help="where to write (default: course/exports/...)")
+    exporter.add_argument("--student", help="with gradescope: the student whose results.json to write")
+    exporter.add_argument("--roster", type=Path, help="a file with one student id per line, to list who did not submit")
+    exporter.add_argument("--course", type=Path, default=config.COURSE_DIR, help="nbgrader's course folder")
+    return top
+
+
+# --- grade ---------------------------------------------------------------------
+
+def grade(args) -> int:
+    try:
+        config.check_assignment(args.assignment)
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+    kit = AssignmentKit.load(args.assignment)
+    db_url = gradebook.db_url(args.course)
+    with open_submissions(args.assignment, args.paths, student=args.student, course_dir=args.course) as submissions:
+        if not submissions:
+            print(f"no submissions of {args.assignment} found", file=sys.stderr)
+            return 0
+        gradebook.ensure_assignment(args.assignment, args.assignment, config.source_notebook(args.assignment), db_url)
+        protected = sorted({s.notebook.parent for s in submissions} | {args.course.resolve()})
+        results, interrupted = grade_all(kit, submissions, args, protected, db_url)
+    print_summary(results, kit)
+    if args.json:
+        args.json.write_text(json.dumps(report_json(args.assignment, results), indent=2) + "\n")
+    if interrupted:
+        print(f"\ninterrupted: {len(results)} of {len(submissions)} submissions were graded; "
+              "their grades are saved, the rest were not touched", file=sys.stderr)
+        return 130
+    return 0
+
+
+def grade_all(kit, submissions, args, protected, db_url):
+    """Grade every submission on `args.workers` threads. Each finished student is
+    written at once (gradebook, feedback, report), so an interrupt keeps them all."""
+    local = threading.local()
+    graders: list[Grader] = []
+
+    def grade_one(submission):
+        if not hasattr(local, "grader"):
+            local.grader = Grader(kit, seed=args.seed, protected_paths=protected)
+            graders.append(local.grader)
+        return local.grader.grade(submission.student_id, submission.notebook)
+
+    results = []
+    bar = tqdm(total=len(submissions), desc=f"grading {kit.name}", unit="student")
+    pool = ThreadPoolExecutor(max_workers=args.workers)
+    pending = {pool.submit(grade_one, s): s for s in submissions}
+    try:
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                submission = pending.pop(future)
+                result = future.result()
+                gradebook.record(result, assignment=kit.name, notebook=kit.name,
+                                 source=config.source_notebook(kit.name), db_url=db_url)
+                feedback.write_feedback(result, kit.name, args.course)
+                keep_autograded_copy(submission, kit.name, args.course)
+                reports.update(args.course, kit.name, [result])
+                results.append(result)
+                bar.update()
+                bar.set_postfix(last=f"{result.student_id} {result.score:g}/{result.max_score:g}")
+    except KeyboardInterrupt:
+        for future in pending:
+            future.cancel()
+        for grader in graders:
+            grader.stop()
+        pool.shutdown(wait=True, cancel_futures=True)
+        bar.close()
+        return results, True
+    finally:
+        for grader in graders:
+            grader.close()
+    pool.shutdown()
+    bar.close()
+    return results, False
+
+
+def keep_autograded_copy(submission, assignment: str, course_dir: Path) -> None:
+    """Put the graded notebook where nbgrader keeps autograded ones, so formgrader
+    can open the submission next to its scores."""
+    target = course_dir / "autograded" / submission.student_id / assignment / f"{assignment}.ipynb"
+    target.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(submission.notebook, target)
+
+
+def print_summary(results, kit) -> None:
+    part_ids = [part.grade_id for part in kit.assignment.parts]
+    width = max([len("student")] + [len(r.student_id) for r in results])
+    header = f"{'student':<{width}}  {'score':>9}  " + "  ".join(f"{p:<14}" for p in part_ids)
+    print(header)
+    print("-" * len(header))
+    for result in sorted(results, key=lambda r: r.student_id):
+        cells = "  ".join(f"{result.parts[p].status:<14}" for p in part_ids)
+        print(f"{result.student_id:<{width}}  {result.score:>4g}/{result.max_score:<4g}  {cells}")
+
+
+# --- export --------------------------------------------------------------------
+
+def export_grades(args) -> int:
+    report = reports.load(args.course, args.assignment)
+    roster = read_roster(args.roster) if args.roster else gradebook.students(gradebook.db_url(args.course))
+    exports = args.course / "exports"
+    if args.format == "csv":
+        output = args.output or exports / f"{report['assignment']}.csv"
+        output.parent.mkdir(parents=True, exist_ok=True)
+        export.write_csv(report, output, roster=roster)
+    else:
+        if not args.student:
+            raise UsageError("--format gradescope writes one student's results.json; name the student with --student")
+        output = args.output or exports / "results.json"
+        output.parent.mkdir(parents=True, exist_ok=True)
+        export.write_gradescope(report, output, student=args.student)
+    print(f"wrote {output}")
+    return 0
+
+
+def read_roster(path: Path) -> list[str]:
+    if not path.is_file():
+        raise UsageError(f"roster file {path} does not exist; give a text file with one student id per line")
+    return [line.strip() for line in path.read_text().splitlines() if line.strip() and not line.startswith("#")]
+
+
+def main(argv=None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        return grade(args) if args.command == "grade" else export_grades(args)
+    except (UsageError, SubmissionPathError, reports.ReportError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    except GraderError as error:
+        print(f"grader error (nothing was scored for the affected submission): {error}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,66 @@
+"""Per-student feedback: a page that says, part by part, which behaviour differed.
+
+It is built only from the verdicts (`StudentResult`), never from test code, so
+nothing hidden can reach it. It goes where nbgrader puts feedback:
+course/feedback/<student>/<assignment>/<assignment>.html.
+"""
+
+from __future__ import annotations
+
+import html
+from pathlib import Path
+
+from .results import StudentResult
+
+STATUS_WORDS = {
+    "passed": "passed",
+    "failed": "a behaviour differed",
+    "error": "your code raised an error",
+    "timeout": "ran out of time",
+    "memory": "ran out of memory",
+    "missing": "missing from the submission",
+}
+
+STYLE = """
+body { font-family: system-ui, sans-serif; max-width: 52rem; margin: 2rem auto; line-height: 1.45; }
+table { border-collapse: collapse; width: 100%; }
+th, td { border: 1px solid #ccc; padding: .4rem .6rem; vertical-align: top; text-align: left; }
+td.passed { color: #1a7f37; } td.failed, td.error, td.timeout, td.memory, td.missing { color: #b3261e; }
+pre { white-space: pre-wrap; background: #f6f8fa; padding: .6rem; }
+.small { color: #555; font-size: .9em; }
+"""
+
+
+def feedback_path(course_dir: Path, assignment: str, student_id: str) -> Path:
+    return course_dir / "feedback" / student_id / assignment / f"{assignment}.html"
+
+
+def render(result: StudentResult, assignment: str) -> str:
+    """The feedback page of one student, as HTML (every student-supplied text escaped)."""
+    rows = "\n".join(
+        f"<tr><td>{html.escape(part.grade_id)}</td><td class='{part.status}'>{STATUS_WORDS[part.status]}</td>"
+        f"<td>{part.score:g} / {part.max_score:g}</td>"
+        f"<td>{f'<pre>{html.escape(part.message)}</pre>' if part.message else ''}</td></tr>"
+        for part in result.parts.values()
+    )
+    notes = "".join(f"<li><pre>{html.escape(note)}</pre></li>" for note in result.notes)
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>Feedback: {html.escape(assignment)}</title>
+<style>{STYLE}</style></head><body>
+<h1>Feedback on {html.escape(assignment)}</h1>
+<p>Student: <strong>{html.escape(result.student_id)}</strong>. Score: <strong>{result.score:g} / {result.max_score:g}</strong>.</p>
+<table><tr><th>part</th><th>result</th><th>points</th><th>what differed</th></tr>
+{rows}
+</table>
+{f"<h2>Notes on your submission</h2><ul>{notes}</ul>" if notes else ""}
+<p class="small">Your code ran in an isolated sandbox ({html.escape(result.isolation or "not started")}).
+Each part is judged by behaviour: any correct implementation gets full marks.</p>
+</body></html>
+"""
+
+
+def write_feedback(result: StudentResult, assignment: str, course_dir: Path) -> Path:
+    path = feedback_path(course_dir, assignment, result.student_id)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(render(result, assignment), encoding="utf-8")
+    return path

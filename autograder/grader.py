@@ -1,0 +1,242 @@
+"""Grade one submission: run its code in a sandboxed worker, run each hidden part
+against it and the reference, and turn whatever happens into a per-part verdict.
+
+Nothing the student's code does can reach a verdict: scores are decided here, in
+the grader's process, from plain data the worker sends back.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+import traceback
+import random
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from . import config
+from .hidden.common import Failed, Part
+from .notebook import Assignment, Program, SubmissionError, build_program, load_assignment
+from .results import PartResult, StudentResult
+from .sandbox import Limits, SandboxError, StudentException, Worker, WorkerError, WorkerTimeout
+from .session import WorkerSession
+
+# Any single request to the reference must answer within this many seconds.
+REFERENCE_TIMEOUT = 120.0
+
+
+class GraderError(RuntimeError):
+    """Something is wrong on the instructor's side (the reference failed, a part is
+    not defined): no student should be scored until it is fixed."""
+
+
+@dataclass
+class AssignmentKit:
+    """Everything needed to grade one assignment, loaded once per run."""
+
+    name: str
+    assignment: Assignment
+    parts: dict[str, Part]
+    reference_program: Program
+
+    @classmethod
+    def load(cls, name: str) -> "AssignmentKit":
+        config.check_assignment(name)
+        source = config.source_notebook(name)
+        assignment = load_assignment(source)
+        parts = importlib.import_module(config.ASSIGNMENTS[name]).PARTS
+        graded = [part.grade_id for part in assignment.parts]
+        unknown = sorted(set(graded) ^ set(parts))
+        if unknown:
+            raise GraderError(
+                f"{name}: the source notebook's graded cells {graded} and the hidden tests' parts "
+                f"{sorted(parts)} disagree on {unknown}"
+            )
+        return cls(name, assignment, parts, build_program(assignment, source))
+
+
+class Grader:
+    """Grades submissions of one assignment, one at a time per instance (make one
+    per thread). It keeps a reference worker alive between submissions."""
+
+    def __init__(self, kit: AssignmentKit, *, seed: int = 0, limits: Limits = Limits(), protected_paths=()):
+        self.kit = kit
+        self.seed = seed
+        self.limits = limits
+        self.protected_paths = tuple(protected_paths)
+        self._reference: Worker | None = None
+        self._current: Worker | None = None  # the student worker in use, for stop()
+        self._spare: Worker | None = None  # a student worker launched ahead of need
+        # What the reference computed, by the inputs it was given: every submission
+        # asks the reference the same questions, so it answers each only once.
+        self._reference_memo: dict = {}
+
+    # --- workers ---------------------------------------------------------------
+
+    def _launch(self, name: str) -> Worker:
+        worker = Worker(self.limits, protected_paths=self.protected_paths, seed=self.seed, name=name)
+        try:
+            worker.launch()
+        except SandboxError as error:
+            raise GraderError(f"the sandbox could not start a worker: {error}") from error
+        return worker
+
+    def _start(self, program: Program, name: str, notebook: Path | None = None) -> tuple[Worker, object]:
+        """A worker running `program`. A student worker is the spare launched earlier
+        (its libraries are imported by now), and a new spare is launched in its place."""
+        if name == "student":
+            worker, self._spare = self._spare or self._launch(name), self._launch(name)
+        else:
+            worker = self._launch(name)
+        files = {notebook.name: notebook.read_bytes()} if notebook is not None else None
+        try:
+            report = worker.start(program.cells, files=files)
+        except SandboxError as error:
+            worker.close()
+            raise GraderError(f"the sandbox could not start a worker: {error}") from error
+        except WorkerError:
+            worker.close()
+            raise
+        return worker, report
+
+    def _reference_session(self) -> WorkerSession:
+        if self._reference is None or not self._reference.alive:
+            try:
+                self._reference, report = self._start(self.kit.reference_program, "reference")
+            except WorkerError as error:
+                raise GraderError(f"the reference solution of {self.kit.name} could not start: {error.message}") from error
+            if report.cell_errors:
+                raise GraderError(f"the reference solution of {self.kit.name} raised while running its cells: "
+                                  f"{report.cell_errors}")
+        return WorkerSession(self._reference, memo=self._reference_memo)
+
+    def stop(self) -> None:
+        """Kill this grader's workers now (called from another thread on Ctrl-C); the
+        submission being graded is abandoned, and its result must not be recorded."""
+        for worker in (self._current, self._reference, self._spare):
+            if worker is not None:
+                worker.close()
+
+    def close(self) -> None:
+        for worker in (self._reference, self._spare):
+            if worker is not None:
+                worker.close()
+        self._reference = self._spare = None
+
+    # --- grading ---------------------------------------------------------------
+
+    def grade(self, student_id: str, notebook: Path, parts=None) -> StudentResult:
+        """Grade the submission `notebook` of `student_id`; never raises for anything
+        the submission does (only GraderError, for the instructor's side).
+
+        parts: grade only these grade_ids (all parts when None).
+        """
+        chosen = [p for p in self.kit.assignment.parts if parts is None or p.grade_id in parts]
+        result = StudentResult(student_id)
+        try:
+            program = build_program(self.kit.assignment, notebook)
+        except SubmissionError as error:
+            for part in chosen:
+                result.parts[part.grade_id] = PartResult(part.grade_id, 0.0, part.points, "error",
+                                                         f"the submission could not be read: {error}")
+            result.failure = f"the submission could not be read: {error}"
+            return result
+        result.notes.extend(program.notes)
+
+        worker = None
+        try:
+            for part in chosen:
+                if worker is None or not worker.alive:
+                    worker, failure = self._start_student(program, notebook, result)
+                    self._current = worker
+                    if failure is not None:
+                        result.parts[part.grade_id] = failure.scored(part)
+                        worker = None
+                        continue
+                result.parts[part.grade_id] = self._run_part(part.grade_id, part.points, worker, program)
+            if worker is not None:
+                result.notes.extend(self._output_note(worker))
+        finally:
+            if worker is not None:
+                worker.close()
+            self._current = None
+        return result
+
+    def _start_student(self, program: Program, notebook: Path, result: StudentResult):
+        """Start a worker on the student's program; on failure return the verdict
+        that every part run in it gets."""
+        try:
+            worker, report = self._start(program, "student", notebook)
+        except WorkerError as error:
+            status = error.status if error.status in ("timeout", "memory") else "error"
+            return None, _Verdict(status, f"your notebook's code could not be run: {error.message}")
+        result.isolation = worker.isolation
+        for index, kind, message in report.cell_errors:
+            where = describe_origin(program.origins[index]) if index < len(program.origins) else f"code cell {index + 1}"
+            note = f"Running your notebook, {where} raised {kind}: {message}"
+            if note not in result.notes:
+                result.notes.append(note)
+        return worker, None
+
+    def _run_part(self, grade_id: str, points: float, worker: Worker, program: Program) -> PartResult:
+        part = self.kit.parts[grade_id]
+        student = WorkerSession(worker)
+        reference = self._reference_session()
+        rng = random.Random(f"{self.seed}:{grade_id}")
+        # The time limit is the student's: the reference's requests get their own,
+        # generous one, and a reference that runs out of it is the grader's problem.
+        student.deadline = time.monotonic() + part.seconds
+        reference.timeout = REFERENCE_TIMEOUT
+        try:
+            for name in part.needs:
+                if student.exists(name) is None:
+                    return PartResult(grade_id, 0.0, points, "missing",
+                                      f"{name} is not defined in your notebook; this part needs it")
+            student.seed(rng.randrange(2**31))
+            part.check(student, reference, rng)
+        except Failed as failure:
+            return PartResult(grade_id, 0.0, points, "failed", str(failure))
+        except WorkerError as error:
+            if getattr(error, "session", None) is reference:
+                raise GraderError(f"the reference failed in part {grade_id}: {error.message}") from error
+            if isinstance(error, WorkerTimeout):
+                message = (f"this part did not finish within its time limit of {part.seconds:g} seconds "
+                           "(an endless loop, or very slow code?)")
+            elif isinstance(error, StudentException) and error.type is not None:
+                message = f"your code raised {error.type}" + (f": {error.detail}" if error.detail else "")
+                if error.cell is not None and error.line is not None and error.cell < len(program.origins):
+                    message += f" (line {error.line} of {describe_origin(program.origins[error.cell])}"
+                    message += f": `{error.code}`)" if error.code else ")"
+            else:
+                message = error.message
+            return PartResult(grade_id, 0.0, points, error.status, message)
+        except GraderError:
+            raise
+        except Exception as error:  # the hidden test tripped over an answer it did not expect
+            print(f"warning: part {grade_id} raised {type(error).__name__} inside the hidden test:\n"
+                  f"{traceback.format_exc()}", file=sys.stderr)
+            return PartResult(grade_id, 0.0, points, "error",
+                              f"your agent's answers could not be used: {type(error).__name__}: {error}")
+        return PartResult(grade_id, points, points, "passed", "")
+
+    def _output_note(self, worker: Worker) -> list[str]:
+        output = worker.output()
+        return [f"Your code printed:\n{output}"] if output.strip() else []
+
+
+def describe_origin(origin: str) -> str:
+    """Where a program cell came from, in the student's words ("answer answer_sarsa"
+    -> "your answer cell answer_sarsa")."""
+    kind, _, name = origin.partition(" ")
+    return {"answer": f"your answer cell {name}", "given": f"the locked cell {name}",
+            "added": f"the {name} you added"}.get(kind, origin)
+
+
+@dataclass
+class _Verdict:
+    status: str
+    message: str
+
+    def scored(self, part) -> PartResult:
+        return PartResult(part.grade_id, 0.0, part.points, self.status, self.message)

@@ -1,0 +1,115 @@
+"""What every assignment's hidden tests share: the part registry, failures,
+bounds for sampled frequencies, scripted rollouts on the flaky tram."""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass
+from typing import Callable
+
+from rlcourse import FlakyTramMDP
+
+from ..protocol import Table
+from ..session import Session
+
+# A correct agent must fail a frequency check less often than this. An assignment
+# makes at most a few dozen such checks, so a correct submission loses a part by bad
+# luck less than once in a million gradings.
+FREQUENCY_FALSE_ALARM = 1e-8
+
+# Two numbers the student and the reference both compute by the same arithmetic
+# agree to this tolerance (float32 torch models get a looser one of their own).
+EXACT_TOLERANCE = 1e-6
+
+
+class Failed(AssertionError):
+    """A behaviour differed from what the part expects; the message says which."""
+
+
+@dataclass(frozen=True)
+class Part:
+    """One hidden part: `check(student, reference, rng)` raises Failed or returns.
+
+    needs: the names the submission must define for this part to be gradable; if
+        one is missing the part is "missing" rather than "failed".
+    seconds: the part's time limit (wall clock, all of its requests together).
+    """
+
+    check: Callable[[Session, Session, random.Random], None]
+    needs: tuple[str, ...]
+    seconds: float = 30.0
+
+
+def expect(condition: bool, message: str) -> None:
+    """Fail the part with `message` unless `condition` holds."""
+    if not condition:
+        raise Failed(message)
+
+
+def close(a: float, b: float, tolerance: float = EXACT_TOLERANCE) -> bool:
+    """Whether a and b agree to `tolerance`, absolutely or relative to their size."""
+    return isinstance(a, (int, float)) and abs(a - b) <= tolerance * max(1.0, abs(b))
+
+
+def binomial_bounds(n: int, p: float, false_alarm: float = FREQUENCY_FALSE_ALARM) -> tuple[int, int]:
+    """The smallest interval [lo, hi] such that a Binomial(n, p) count falls outside it
+    with probability at most `false_alarm` (split evenly between the two tails)."""
+    if p <= 0.0:
+        return 0, 0
+    if p >= 1.0:
+        return n, n
+    log_pmf = [
+        math.lgamma(n + 1) - math.lgamma(k + 1) - math.lgamma(n - k + 1) + k * math.log(p) + (n - k) * math.log1p(-p)
+        for k in range(n + 1)
+    ]
+    pmf = [math.exp(x) for x in log_pmf]
+    lo, tail = 0, 0.0
+    while lo < n and tail + pmf[lo] <= false_alarm / 2:
+        tail += pmf[lo]
+        lo += 1
+    hi, tail = n, 0.0
+    while hi > 0 and tail + pmf[hi] <= false_alarm / 2:
+        tail += pmf[hi]
+        hi -= 1
+    return lo, hi
+
+
+def tram_action_table(mdp: FlakyTramMDP) -> Table:
+    """The valid actions of every state of `mdp` (none at the end), as the agent is told them
+    (a plain-data function: the agent never sees the MDP)."""
+    return Table({s: mdp.actions(s) for s in mdp.states()})
+
+
+def state_action_pairs(mdp: FlakyTramMDP) -> list[tuple[int, str]]:
+    """Every (state, action) with the action valid in the state."""
+    return [(s, a) for s in mdp.states() if not mdp.is_end(s) for a in mdp.actions(s)]
+
+
+def scripted_rollout(mdp: FlakyTramMDP, rng: random.Random, *, allow_repeats: bool) -> list[tuple]:
+    """A rollout from the start to the end of `mdp`, with actions chosen at random and
+    rewards drawn as small integers (the agent does not know the MDP's rewards, so any
+    numbers make a fair script, and varied ones expose a missing discount).
+
+    Each step is (state, action, reward, next_state, is_end). Without `allow_repeats`
+    the tram never fails, so no (state, action) pair occurs twice: the result of an
+    every-visit update then does not depend on the order a loop visits the steps.
+    """
+    steps, state = [], mdp.start_state()
+    while not mdp.is_end(state):
+        action = rng.choice(mdp.actions(state))
+        if action == mdp.TRAM:
+            next_state = state if allow_repeats and rng.random() < 0.3 else 2 * state
+        else:
+            next_state = state + 1
+        reward = float(rng.randint(-5, 3))
+        steps.append((state, action, reward, next_state, mdp.is_end(next_state)))
+        state = next_state
+    return steps
+
+
+def describe_step(step: tuple) -> str:
+    """A step as the feedback shows it."""
+    state, action, reward, next_state, is_end = step
+    end = "the end of the rollout" if is_end else "not the end"
+    return f"(state {state}, action {action!r}, reward {reward:g}, next state {next_state}, {end})"

@@ -1,0 +1,478 @@
+"""The plain-data encoding spoken between the grader and a student worker.
+
+Every message is one line of strict JSON (no NaN literals, ASCII only). Values that
+JSON cannot say directly are *tagged*: a JSON object with exactly one key, and that
+key starts with "$". Every other object is a plain dict with string keys.
+
+    None, bool, int, str      as themselves
+    float                     finite: a JSON number; nan/inf/-inf: {"$float": "nan"}
+    list                      a JSON array
+    tuple (and namedtuple)    {"$tuple": [...]}
+    dict with str keys        a JSON object (unless it would look like a tag)
+    any other dict            {"$map": [[key, value], ...]}
+    set, frozenset            {"$set": [...]}, {"$frozenset": [...]}
+    complex                   {"$complex": [re, im]}
+    bytes, bytearray          {"$bytes": "<base64>"}            (decodes to bytes)
+    Table                     {"$table": [[key, value], ...]}     (a function given by its values)
+    numpy scalar              {"$scalar": {"dtype": "int64", "value": 3}}
+    numpy array               {"$ndarray": {"dtype", "shape", "data": nested lists}}
+    torch tensor              {"$tensor": {...the same...}}       (decodes to a numpy array)
+    anything else             {"$opaque": {"type": "module.Class", "repr": "<truncated>"}}
+
+Nothing is ever pickled: decoding builds only the types above (and `Opaque`), so a
+message from an untrusted worker can at worst be wrong, never run code in the grader.
+`loads` rejects anything else with a `ProtocolError`: bad JSON, an unknown tag, a
+payload of the wrong shape, nesting deeper than MAX_DEPTH, a line over MAX_MESSAGE_BYTES.
+
+This module imports nothing from the project and only the standard library at the
+top (numpy is imported when an array is decoded): the sandbox sends its source to
+the worker, which cannot import the autograder package, so both sides share this
+one copy of the encoding.
+"""
+
+import base64
+import json
+import math
+import sys
+
+MAX_MESSAGE_BYTES = 8 * 1024 * 1024
+"""The longest line either side accepts, in bytes (newline included)."""
+
+MAX_DEPTH = 100
+"""The deepest nesting of containers either side accepts."""
+
+REPR_CHARS = 200
+"""How much of an opaque value's repr is kept."""
+
+# Element kinds of numpy dtypes that travel as arrays: bool, signed and unsigned
+# integers, floats, complex numbers, unicode strings and Python objects.
+ARRAY_KINDS = "biufcUO"
+
+
+class ProtocolError(ValueError):
+    """A message that does not follow the encoding (or is too large or too deep)."""
+
+
+class Opaque:
+    """A value that has no plain-data form: its type's name and a truncated repr.
+
+    The grader can show it or compare its type, but never gets the object itself.
+    """
+
+    __slots__ = ("type", "repr")
+
+    def __init__(self, type, repr):
+        object.__setattr__(self, "type", type)
+        object.__setattr__(self, "repr", repr)
+
+    def __setattr__(self, name, value):
+        raise AttributeError("Opaque values are immutable")
+
+    def __eq__(self, other):
+        return isinstance(other, Opaque) and (self.type, self.repr) == (other.type, other.repr)
+
+    def __hash__(self):
+        return hash((self.type, self.repr))
+
+    def __repr__(self):
+        return f"Opaque(type={self.type!r}, repr={self.repr!r})"
+
+
+class Table:
+    """A function given as the table of its values: `table(key)` returns a fresh copy
+    of the value stored for `key` (a list comes back as a new list), and an unknown
+    key raises KeyError naming it.
+
+    It is how the grader hands an agent a plain-data function, such as the valid
+    actions of each state (`actions(state)`), without sending code.
+    """
+
+    __slots__ = ("values",)
+
+    def __init__(self, values):
+        self.values = dict(values)
+
+    def __call__(self, key):
+        try:
+            value = self.values[key]
+        except KeyError:
+            raise KeyError(f"no value is known for {key!r}") from None
+        return list(value) if isinstance(value, list) else value
+
+    def __eq__(self, other):
+        return isinstance(other, Table) and self.values == other.values
+
+    __hash__ = None
+
+    def __repr__(self):
+        return f"Table({self.values!r})"
+
+
+# ---------------------------------------------------------------- encoding
+
+
+def encode(value, depth=0):
+    """`value` as a JSON-ready structure (see the module docstring for the rules)."""
+    if depth > MAX_DEPTH:
+        raise ProtocolError(f"the value is nested deeper than {MAX_DEPTH} levels (is it recursive?)")
+    if value is None or value is True or value is False:  # bool has no subclasses
+        return value
+    numpy = sys.modules.get("numpy")
+    torch = sys.modules.get("torch")
+    # numpy first: numpy.float64 is a float and numpy.str_ a str, but both should keep their dtype.
+    if numpy is not None and isinstance(value, (numpy.ndarray, numpy.generic)):
+        return _encode_numpy(numpy, value, depth)
+    if torch is not None and isinstance(value, torch.Tensor):
+        return _encode_tensor(numpy, torch, value, depth)
+    if isinstance(value, int):
+        if value.bit_length() > 14_000:  # about the 4300 digits int() and str() accept
+            return _opaque(value)
+        return int(value)
+    if isinstance(value, float):
+        return _encode_float(float(value))
+    if isinstance(value, str):
+        return str(value)
+    if isinstance(value, complex):
+        return {"$complex": [_encode_float(value.real), _encode_float(value.imag)]}
+    if isinstance(value, (bytes, bytearray)):
+        return {"$bytes": base64.b64encode(bytes(value)).decode("ascii")}
+    if isinstance(value, list):
+        return [encode(item, depth + 1) for item in value]
+    if isinstance(value, tuple):
+        return {"$tuple": [encode(item, depth + 1) for item in value]}
+    if isinstance(value, dict):
+        return _encode_dict(value, depth)
+    if isinstance(value, frozenset):
+        return {"$frozenset": [encode(item, depth + 1) for item in value]}
+    if isinstance(value, set):
+        return {"$set": [encode(item, depth + 1) for item in value]}
+    if isinstance(value, Opaque):
+        return {"$opaque": {"type": value.type, "repr": value.repr}}
+    if isinstance(value, Table):
+        return {"$table": [[encode(k, depth + 1), encode(v, depth + 1)] for k, v in value.values.items()]}
+    return _opaque(value)
+
+
+def _encode_float(number):
+    """A finite float as itself; nan and the infinities as a tag (JSON has no literal for them)."""
+    if math.isfinite(number):
+        return number
+    if math.isnan(number):
+        return {"$float": "nan"}
+    return {"$float": "inf" if number > 0 else "-inf"}
+
+
+def _looks_like_tag(mapping):
+    return len(mapping) == 1 and next(iter(mapping)).startswith("$")
+
+
+def _encode_dict(mapping, depth):
+    """A JSON object when every key is a string and it cannot be mistaken for a tag; else pairs."""
+    items = list(mapping.items())
+    if all(type(key) is str for key, _ in items) and not _looks_like_tag(mapping):
+        return {key: encode(item, depth + 1) for key, item in items}
+    return {"$map": [[encode(key, depth + 1), encode(item, depth + 1)] for key, item in items]}
+
+
+def _encode_numpy(numpy, value, depth):
+    """A numpy scalar or array with its dtype; element kinds outside ARRAY_KINDS are opaque."""
+    if isinstance(value, numpy.ndarray):
+        array = numpy.asarray(value)  # drops subclasses such as numpy.matrix or masked arrays
+        if array.dtype.kind not in ARRAY_KINDS:
+            return _opaque(value)
+        if array.size > MAX_MESSAGE_BYTES // 2:  # each element needs at least two characters
+            raise ProtocolError(f"an array of {array.size} elements is too large to send")
+        data = _encode_elements(numpy, array, depth)
+        return {"$ndarray": {"dtype": _dtype_name(numpy, array.dtype), "shape": list(array.shape), "data": data}}
+    if value.dtype.kind not in ARRAY_KINDS or value.dtype.kind == "O":
+        return _opaque(value)
+    element = _encode_elements(numpy, numpy.asarray(value), depth)
+    return {"$scalar": {"dtype": _dtype_name(numpy, value.dtype), "value": element}}
+
+
+def _dtype_name(numpy, dtype):
+    """The dtype's readable name ("float32") when it names it exactly, else its code ("<U5")."""
+    try:
+        return dtype.name if numpy.dtype(dtype.name) == dtype else dtype.str
+    except TypeError:
+        return dtype.str
+
+
+def _encode_elements(numpy, array, depth):
+    """The elements of `array` as nested lists, each element encoded by the rules above."""
+    data = array.tolist()
+    kind = array.dtype.kind
+    if kind in "biu":
+        return data  # tolist() already gives plain bools and ints
+    if kind == "f" and bool(numpy.isfinite(array).all()):
+        return data  # the common case: nothing needs a tag
+    return _map_nested(data, array.ndim, lambda item: encode(item, depth + 1 + array.ndim))
+
+
+def _map_nested(data, ndim, function):
+    if ndim == 0:
+        return function(data)
+    return [_map_nested(item, ndim - 1, function) for item in data]
+
+
+def _encode_tensor(numpy, torch, tensor, depth):
+    """A torch tensor as the numpy array it holds (dtypes numpy lacks are widened first)."""
+    try:
+        tensor = tensor.detach().cpu()
+        if tensor.layout != torch.strided:
+            tensor = tensor.to_dense()
+        tensor = tensor.resolve_conj().resolve_neg()
+        try:
+            array = tensor.numpy()
+        except TypeError:  # bfloat16 and float8 have no numpy dtype: widen them
+            array = tensor.float().numpy()
+    except Exception:
+        return _opaque(tensor)
+    encoded = _encode_numpy(numpy, array, depth)
+    return {"$tensor": encoded["$ndarray"]} if "$ndarray" in encoded else encoded
+
+
+def _opaque(value):
+    """What the grader may know of a value with no plain-data form: its type and a short repr."""
+    kind = type(value)
+    name = f"{getattr(kind, '__module__', '?')}.{getattr(kind, '__qualname__', kind.__name__)}"
+    try:
+        text = repr(value)
+        if not isinstance(text, str):
+            text = f"<{name} object>"
+    except BaseException as error:  # the repr is someone else's code: it may raise anything
+        text = f"<repr failed: {type(error).__name__}>"
+    if len(text) > REPR_CHARS:
+        text = text[:REPR_CHARS] + "..."
+    return {"$opaque": {"type": name, "repr": text}}
+
+
+def dumps(message):
+    """`message` as one line of JSON bytes, newline included; raises ProtocolError when too large."""
+    text = json.dumps(encode(message), allow_nan=False, ensure_ascii=True, separators=(",", ":"))
+    line = text.encode("ascii") + b"\n"
+    if len(line) > MAX_MESSAGE_BYTES:
+        raise ProtocolError(f"a message of {len(line)} bytes is over the limit of {MAX_MESSAGE_BYTES} bytes")
+    return line
+
+
+# ---------------------------------------------------------------- decoding
+
+
+def loads(line):
+    """The value one line of JSON bytes (or str) stands for; ProtocolError when it is malformed."""
+    if len(line) > MAX_MESSAGE_BYTES:
+        raise ProtocolError(f"a message of {len(line)} bytes is over the limit of {MAX_MESSAGE_BYTES} bytes")
+    try:
+        data = json.loads(line, parse_constant=_reject_constant, parse_float=_parse_float)
+    except ProtocolError:
+        raise
+    except (ValueError, RecursionError) as error:  # JSONDecodeError, bad UTF-8, an int too long
+        raise ProtocolError(f"not a JSON line: {error}"[:300]) from None
+    return decode(data)
+
+
+def _reject_constant(name):
+    raise ProtocolError(f"the JSON literal {name} is not allowed (non-finite floats are tagged)")
+
+
+def _parse_float(text):
+    number = float(text)
+    if not math.isfinite(number):
+        raise ProtocolError(f"the number {text[:40]} is out of range")
+    return number
+
+
+def decode(data, depth=0):
+    """The value a JSON-ready structure stands for (the inverse of `encode`)."""
+    if depth > MAX_DEPTH:
+        raise ProtocolError(f"the message is nested deeper than {MAX_DEPTH} levels")
+    if data is None or isinstance(data, (bool, int, str)):
+        return data
+    if isinstance(data, float):
+        if not math.isfinite(data):
+            raise ProtocolError("a non-finite float must be tagged")
+        return data
+    if isinstance(data, list):
+        return [decode(item, depth + 1) for item in data]
+    if isinstance(data, dict):
+        if _looks_like_tag(data):
+            (tag, payload), = data.items()
+            decoder = _DECODERS.get(tag)
+            if decoder is None:
+                raise ProtocolError(f"unknown tag {tag[:40]!r}")
+            return decoder(payload, depth + 1)
+        return {_expect(key, str, "a dict key"): decode(item, depth + 1) for key, item in data.items()}
+    raise ProtocolError(f"unexpected JSON value of type {type(data).__name__}")
+
+
+def _expect(value, kinds, what):
+    """`value` if it is one of `kinds` (a bool does not count as an int here)."""
+    kinds = kinds if isinstance(kinds, tuple) else (kinds,)
+    if not isinstance(value, kinds) or (isinstance(value, bool) and bool not in kinds):
+        raise ProtocolError(f"{what} has the wrong type ({type(value).__name__})")
+    return value
+
+
+def _hashable(value, what):
+    try:
+        hash(value)
+    except TypeError:
+        raise ProtocolError(f"{what} is not hashable ({type(value).__name__})") from None
+    return value
+
+
+_NON_FINITE = {"nan": math.nan, "inf": math.inf, "-inf": -math.inf}
+
+
+def _decode_float(payload, depth):
+    if not isinstance(payload, str) or payload not in _NON_FINITE:
+        raise ProtocolError(f"$float must be one of {sorted(_NON_FINITE)}")
+    return _NON_FINITE[payload]
+
+
+def _real(data, what):
+    """A real number: a JSON number or a tagged non-finite float."""
+    if isinstance(data, dict) and list(data) == ["$float"]:
+        return _decode_float(data["$float"], 0)
+    return float(_expect(data, (int, float), what))
+
+
+def _decode_tuple(payload, depth):
+    return tuple(decode(item, depth) for item in _expect(payload, list, "$tuple"))
+
+
+def _decode_map(payload, depth):
+    result = {}
+    for pair in _expect(payload, list, "$map"):
+        if not isinstance(pair, list) or len(pair) != 2:
+            raise ProtocolError("each $map entry must be a [key, value] pair")
+        key = _hashable(decode(pair[0], depth), "a $map key")
+        result[key] = decode(pair[1], depth)
+    return result
+
+
+def _decode_table(payload, depth):
+    return Table(_decode_map(payload, depth))
+
+
+def _decode_set(payload, depth):
+    return {_hashable(decode(item, depth), "a $set item") for item in _expect(payload, list, "$set")}
+
+
+def _decode_frozenset(payload, depth):
+    return frozenset(_decode_set(_expect(payload, list, "$frozenset"), depth))
+
+
+def _decode_complex(payload, depth):
+    if not isinstance(payload, list) or len(payload) != 2:
+        raise ProtocolError("$complex must be [re, im]")
+    return complex(_real(payload[0], "a $complex part"), _real(payload[1], "a $complex part"))
+
+
+def _decode_bytes(payload, depth):
+    try:
+        return base64.b64decode(_expect(payload, str, "$bytes"), validate=True)
+    except ValueError:
+        raise ProtocolError("$bytes is not valid base64") from None
+
+
+def _decode_opaque(payload, depth):
+    if not isinstance(payload, dict) or sorted(payload) != ["repr", "type"]:
+        raise ProtocolError('$opaque must be {"type": ..., "repr": ...}')
+    return Opaque(_expect(payload["type"], str, "$opaque type"), _expect(payload["repr"], str, "$opaque repr"))
+
+
+def _dtype(numpy, name):
+    """The numpy dtype `name` stands for, if it is one of the kinds that travel."""
+    try:
+        dtype = numpy.dtype(_expect(name, str, "a dtype"))
+    except TypeError:
+        raise ProtocolError(f"unknown dtype {name[:40]!r}") from None
+    if dtype.kind not in ARRAY_KINDS or dtype.fields is not None or dtype.subdtype is not None:
+        raise ProtocolError(f"dtype {name[:40]!r} is not allowed")
+    return dtype
+
+
+def _decode_scalar(payload, depth):
+    import numpy
+
+    if not isinstance(payload, dict) or sorted(payload) != ["dtype", "value"]:
+        raise ProtocolError('$scalar must be {"dtype": ..., "value": ...}')
+    dtype = _dtype(numpy, payload["dtype"])
+    if dtype.kind == "O":
+        raise ProtocolError("a $scalar cannot have dtype object")
+    return _to_array(numpy, [_element(numpy, dtype, payload["value"], depth)], dtype)[0]
+
+
+def _element(numpy, dtype, data, depth):
+    """One array element, checked against the kind of `dtype`."""
+    kind = dtype.kind
+    if kind == "O":
+        return decode(data, depth)
+    if kind == "b":
+        return _expect(data, bool, "a bool element")
+    if kind in "iu":
+        return _expect(data, int, "an integer element")
+    if kind == "U":
+        return _expect(data, str, "a string element")
+    if kind == "c" and isinstance(data, dict) and list(data) == ["$complex"]:
+        return _decode_complex(data["$complex"], depth)
+    return _real(data, "a number element")  # kinds "f" and "c"
+
+
+def _decode_array(payload, depth):
+    import numpy
+
+    if not isinstance(payload, dict) or sorted(payload) != ["data", "dtype", "shape"]:
+        raise ProtocolError('an array must be {"dtype": ..., "shape": ..., "data": ...}')
+    dtype = _dtype(numpy, payload["dtype"])
+    shape = _expect(payload["shape"], list, "an array shape")
+    if len(shape) > 32 or not all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in shape):
+        raise ProtocolError("an array shape must be a list of at most 32 non-negative integers")
+    if math.prod(shape) > MAX_MESSAGE_BYTES:
+        raise ProtocolError(f"an array of shape {shape} is too large")
+    flat = []
+    _flatten(payload["data"], shape, flat)
+    elements = [_element(numpy, dtype, item, depth + len(shape)) for item in flat]
+    return _to_array(numpy, elements, dtype).reshape(shape)
+
+
+def _to_array(numpy, elements, dtype):
+    """A flat array of `elements`; object arrays are filled one by one so lists stay elements."""
+    if dtype.kind == "O":
+        array = numpy.empty(len(elements), dtype=object)
+        for index, element in enumerate(elements):
+            array[index] = element
+        return array
+    try:
+        return numpy.array(elements, dtype=dtype)
+    except (OverflowError, ValueError) as error:
+        raise ProtocolError(f"an element does not fit dtype {dtype.str}: {error}"[:200]) from None
+
+
+def _flatten(data, shape, out):
+    """Append the elements of nested lists `data` to `out`, checking they have exactly `shape`."""
+    if not shape:
+        out.append(data)
+        return
+    if not isinstance(data, list) or len(data) != shape[0]:
+        raise ProtocolError("the array data does not have the shape it claims")
+    for item in data:
+        _flatten(item, shape[1:], out)
+
+
+_DECODERS = {
+    "$float": _decode_float,
+    "$tuple": _decode_tuple,
+    "$map": _decode_map,
+    "$set": _decode_set,
+    "$frozenset": _decode_frozenset,
+    "$complex": _decode_complex,
+    "$bytes": _decode_bytes,
+    "$scalar": _decode_scalar,
+    "$ndarray": _decode_array,
+    "$tensor": _decode_array,
+    "$opaque": _decode_opaque,
+    "$table": _decode_table,
+}

@@ -1,0 +1,903 @@
+"""Start and talk to a student worker: isolation, limits, time-outs, capped output.
+
+A `Worker` is a fresh process that runs a submission's code cells and then answers the
+grader's requests ("build class X", "call method m", ...) with plain data (protocol.py).
+Its own code is worker_main.py, run as a standalone script, because the sandbox hides
+the autograder folder from the student.
+
+As root, the worker runs under `unshare --mount --net --pid --ipc --fork --kill-child
+--mount-proc`: a private view of the file system where the protected folders are empty
+and everything but its fresh /tmp is read-only, no network, and a pid namespace, so
+killing its first process kills every process the student started. It then drops to an
+unprivileged uid of its own (so RLIMIT_NPROC counts only its processes) with resource
+limits on memory, CPU time, file size, processes and open files. Without root, or where
+unshare fails, it falls back to a plain subprocess with the limits only, and says so.
+
+    with Worker() as worker:
+        report = worker.start(cells)               # runs the cells; lists their errors
+        agent = worker.request({"op": "new", "class": "QLearning", "kwargs": {}}, timeout=5)
+        action = worker.request({"op": "call", "handle": agent, "method": "get_action",
+                                 "args": [1], "kwargs": {}}, timeout=5)
+
+A Worker is used from one thread at a time; only close() may come from another one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import functools
+import importlib.util
+import json
+import os
+import pwd
+import re
+import select
+import shutil
+import signal
+import site
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import threading
+import time
+import warnings
+import weakref
+from pathlib import Path
+from typing import Any
+
+from . import protocol
+from .config import AUTOGRADER_DIR, COURSE_DIR, REPO_ROOT, SOLUTIONS_DIR
+
+KiB, MiB, GiB = 1024, 1024**2, 1024**3
+
+WORKER_SCRIPT = Path(__file__).with_name("worker_main.py")
+PROTOCOL_SCRIPT = Path(__file__).with_name("protocol.py")
+UNSHARE_FLAGS = ("--mount", "--net", "--pid", "--ipc", "--fork", "--kill-child", "--mount-proc")
+PRELOAD = ("numpy", "torch", "rlcourse")
+UID_RANGE = range(61000, 62000)
+SAFE_PATH = "/usr/local/bin:/usr/bin:/bin"
+UNSHARE_PATH = SAFE_PATH + ":/usr/sbin:/sbin"
+FILE_CHUNK_BYTES = 2 * MiB  # base64 makes it 2.7 MB: well under protocol.MAX_MESSAGE_BYTES
+WORKER_CRASHED = 70  # worker_main.py's exit status when its own code fails (EX_SOFTWARE)
+
+
+@dataclasses.dataclass(frozen=True)
+class Limits:
+    """What one worker may use. Each limit applies to every process of the worker."""
+
+    memory_bytes: int = 2 * GiB
+    """Address space per process (RLIMIT_AS); past it allocations fail with MemoryError."""
+    cpu_seconds: int = 900
+    """CPU time of the whole worker life (RLIMIT_CPU); past it the kernel kills the worker."""
+    file_bytes: int = 16 * MiB
+    """Largest file the worker may write (RLIMIT_FSIZE); larger writes fail."""
+    processes: int = 64
+    """Processes and threads of the worker's uid (RLIMIT_NPROC): contains fork bombs."""
+    open_files: int = 256
+    """Open file descriptors per process (RLIMIT_NOFILE)."""
+    output_bytes: int = 64 * KiB
+    """How much of what the student's code prints is kept; the rest is counted and dropped."""
+    setup_seconds: float = 120.0
+    """Wall-clock time for starting the worker and running the program's cells."""
+    folder_bytes: int = 64 * MiB
+    """Size of the worker's private /tmp (its working folder lives there)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SetupReport:
+    """What running the program's cells gave.
+
+    cell_errors: (cell index, exception type, message with the line) for each cell that raised.
+    output: what the cells printed (capped).
+    seconds: wall-clock time of `start`, launching the process included.
+    start_seconds: the part of it spent starting the process and importing the libraries.
+    """
+
+    cell_errors: list[tuple[int, str, str]]
+    output: str
+    seconds: float
+    start_seconds: float = 0.0
+
+
+# ---------------------------------------------------------------- errors
+
+
+class WorkerError(Exception):
+    """Something went wrong in the worker.
+
+    status: "error", "timeout", "memory" or "missing" (results.STATUSES without passed/failed).
+    message: what the student may read.
+    """
+
+    def __init__(self, message: str, status: str = "error"):
+        super().__init__(message)
+        self.message = message
+        self.status = status
+
+
+class StudentException(WorkerError):
+    """The student's code raised, or lacks what the grader asked for. The worker is still usable.
+
+    type, detail: the exception's type name and (truncated) message.
+    cell, line, code: where in the program it happened (0-based code cell index, line, source line), if known.
+    index, results: for a batch, which request failed and the results of those before it.
+    """
+
+    def __init__(self, message, status="error", *, type=None, detail=None, cell=None, line=None, code=None,
+                 index=None, results=None):
+        super().__init__(message, status)
+        self.type, self.detail, self.cell, self.line, self.code = type, detail, cell, line, code
+        self.index, self.results = index, results
+
+
+class WorkerTimeout(WorkerError):
+    """A request ran past its time limit; the worker was killed."""
+
+    def __init__(self, message):
+        super().__init__(message, "timeout")
+
+
+class WorkerDied(WorkerError):
+    """The worker process ended by itself: os._exit, a signal, the CPU limit, memory."""
+
+    def __init__(self, message, status="error", *, exit_code=None, signal=None):
+        super().__init__(message, status)
+        self.exit_code, self.signal = exit_code, signal
+
+
+class ProtocolError(WorkerError, protocol.ProtocolError):
+    """The worker's reply was malformed (student code may write on the pipe); the worker was killed."""
+
+
+class SandboxError(RuntimeError):
+    """The sandbox itself could not be set up: the grader's or the machine's problem, not the student's."""
+
+
+class SandboxWarning(UserWarning):
+    """The worker runs with weaker isolation than intended."""
+
+
+# ---------------------------------------------------------------- paths
+
+
+def default_protected_paths() -> list[Path]:
+    """What a student's code must never see: the instructor's folders, people's homes (the grader's
+    own, /root, included) and /run, where local services keep their sockets (a read-only mount
+    does not stop a connect())."""
+    return [SOLUTIONS_DIR, AUTOGRADER_DIR, REPO_ROOT / "tests", REPO_ROOT / "benchmarks", REPO_ROOT / ".git",
+            COURSE_DIR, Path("/home"), Path("/root"), Path.home(), Path("/run")]
+
+
+def needed_paths(preload=PRELOAD) -> list[str]:
+    """The paths the worker's Python needs: interpreter, virtualenv, site-packages, preloaded packages.
+
+    A protected folder that contains one of them is masked except for that path.
+    """
+    paths = [sys.prefix, sys.base_prefix, sys.exec_prefix, sys.base_exec_prefix,
+             os.path.dirname(os.path.realpath(sys.executable)), *site.getsitepackages()]
+    paths += [sysconfig.get_paths()[key] for key in ("stdlib", "platstdlib", "purelib", "platlib")]
+    for name in preload:
+        spec = importlib.util.find_spec(name)
+        if spec is not None:
+            paths += list(spec.submodule_search_locations or [os.path.dirname(spec.origin or "")])
+    return sorted({os.path.realpath(path) for path in paths if path and os.path.exists(path)})
+
+
+def _closed_to_others(paths) -> list[str]:
+    """The folders on the way to `paths` that other users cannot enter (such as /root, mode 700)."""
+    closed = []
+    for path in paths:
+        for folder in [*reversed(Path(path).parents), Path(path)]:
+            try:
+                if not folder.stat().st_mode & 0o001 and str(folder) not in closed:
+                    closed.append(str(folder))
+            except OSError:
+                pass
+    return closed
+
+
+def _resolve(paths) -> list[str]:
+    resolved = []
+    for path in paths:
+        real = os.path.realpath(os.fspath(path))
+        if real == "/":
+            raise ValueError("the root folder cannot be a protected path")
+        if real not in resolved:
+            resolved.append(real)
+    return resolved
+
+
+@functools.cache
+def namespace_problem() -> str | None:
+    """Why the worker cannot have namespaces here, or None when it can (checked once per process)."""
+    if os.geteuid() != 0:
+        return "the grader is not running as root"
+    unshare = shutil.which("unshare", path=UNSHARE_PATH)
+    if unshare is None:
+        return "unshare (util-linux) is not installed"
+    usage = subprocess.run([unshare, "--help"], capture_output=True, text=True).stdout
+    lacking = [flag for flag in UNSHARE_FLAGS if flag not in usage]
+    if lacking:
+        return f"this unshare lacks {', '.join(lacking)}"
+    probe = subprocess.run([unshare, *UNSHARE_FLAGS, "true"], capture_output=True, text=True, timeout=30)
+    if probe.returncode != 0:
+        return f"unshare failed: {probe.stderr.strip()[:200]}"
+    return None
+
+
+# ---------------------------------------------------------------- uids
+
+_uid_lock = threading.Lock()
+_uids_taken: set[int] = set()
+
+
+def _allocate_uid() -> int:
+    """An unprivileged uid no live worker (of any grader process) and no account uses."""
+    with _uid_lock:
+        busy = _uids_taken | _running_uids()
+        start = os.getpid() * 7 % len(UID_RANGE)  # different grader processes start apart
+        for offset in range(len(UID_RANGE)):
+            uid = UID_RANGE[(start + offset) % len(UID_RANGE)]
+            if uid not in busy and not _account_exists(uid):
+                _uids_taken.add(uid)
+                return uid
+    raise SandboxError(f"every uid in {UID_RANGE.start}-{UID_RANGE.stop - 1} is in use")
+
+
+def _release_uid(uid) -> None:
+    with _uid_lock:
+        _uids_taken.discard(uid)
+
+
+def _account_exists(uid) -> bool:
+    try:
+        pwd.getpwuid(uid)
+        return True
+    except KeyError:
+        return False
+
+
+def _running_uids() -> set[int]:
+    """The real uids of every process on the machine."""
+    uids = set()
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/status") as status:
+                    uids.update(int(line.split()[1]) for line in status if line.startswith("Uid:"))
+            except (OSError, IndexError, ValueError):
+                pass  # the process ended meanwhile
+    return uids
+
+
+# ---------------------------------------------------------------- the process
+
+
+class _Process:
+    """One launched worker process tree and how to end all of it.
+
+    Kept apart from Worker so a finalizer can kill it without keeping the Worker alive.
+    """
+
+    def __init__(self, popen: subprocess.Popen, namespaces: bool):
+        self.popen = popen
+        self.namespaces = namespaces
+        self.init_pidfd = None  # the worker's pid-1 process, seen from outside its namespace
+        self.lock = threading.Lock()  # close() may kill from another thread
+
+    def find_init(self) -> None:
+        """Open a pidfd on unshare's child, the init of the worker's pid namespace."""
+        pid = self.popen.pid
+        try:
+            with open(f"/proc/{pid}/task/{pid}/children") as children:
+                child = int(children.read().split()[0])
+            self.init_pidfd = os.pidfd_open(child)
+        except (OSError, IndexError, ValueError):
+            self.init_pidfd = None  # kill() then signals unshare, whose --kill-child does the rest
+
+    def kill(self) -> None:
+        """SIGKILL everything and wait until it is gone.
+
+        With namespaces the init is killed first: the kernel then kills every process in
+        its pid namespace, and unshare exits only once init is reaped, so when `wait`
+        returns no process of the worker is left.
+        """
+        with self.lock:
+            self._kill()
+
+    def _kill(self) -> None:
+        if self.popen.returncode is None:
+            try:
+                if self.init_pidfd is not None:
+                    signal.pidfd_send_signal(self.init_pidfd, signal.SIGKILL)
+                elif self.namespaces:
+                    self.popen.kill()
+                else:
+                    os.killpg(self.popen.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+            try:
+                self.popen.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.popen.kill()
+                self.popen.wait()
+        if not self.namespaces:
+            self._empty_process_group()
+        if self.init_pidfd is not None:
+            os.close(self.init_pidfd)
+            self.init_pidfd = None
+
+    def _empty_process_group(self) -> None:
+        """Without a pid namespace: kill what the student left in the process group, and wait
+        (up to 5 s) until it is gone. A process that left the group with setsid escapes this."""
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline:
+            try:
+                os.killpg(self.popen.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                return
+            time.sleep(0.01)
+
+
+class _OutputDrain(threading.Thread):
+    """Reads the worker's stdout+stderr pipe all the time, keeping the first `limit` bytes.
+
+    Draining never stops, so a student who prints without end never blocks; bytes past
+    the limit are only counted. `text()` first takes whatever is already in the pipe, so
+    everything printed before a reply is in the output read after it.
+    """
+
+    def __init__(self, fd: int, limit: int):
+        super().__init__(daemon=True, name="worker-output")
+        os.set_blocking(fd, False)
+        self.fd, self.limit = fd, limit
+        self.kept = bytearray()
+        self.cut = 0
+        self.eof = self.stopping = False
+        self.lock = threading.Lock()
+
+    def run(self):
+        while not self.eof and not self.stopping:
+            select.select([self.fd], [], [], 0.5)
+            with self.lock:
+                self._read_available()
+
+    def _read_available(self):
+        while not self.eof:
+            try:
+                chunk = os.read(self.fd, 1 << 16)
+            except BlockingIOError:
+                return
+            except OSError:
+                chunk = b""
+            if not chunk:
+                self.eof = True
+                return
+            room = max(0, self.limit - len(self.kept))
+            self.kept += chunk[:room]
+            self.cut += len(chunk) - min(room, len(chunk))
+
+    def text(self, more_cut: int = 0) -> str:
+        with self.lock:
+            if not self.eof and not self.stopping:
+                self._read_available()
+            text = self.kept.decode("utf-8", "replace")
+            cut = self.cut + more_cut
+        return text + (f"\n[... {cut} bytes cut]" if cut else "")
+
+    def stop(self):
+        self.stopping = True
+        self.join(timeout=2)
+
+
+# ---------------------------------------------------------------- the worker
+
+
+class Worker:
+    """A sandboxed process running one submission's code and answering the grader's requests.
+
+    limits: what the worker may use (see Limits).
+    protected_paths: paths hidden from the worker on top of default_protected_paths()
+        (the grader adds the folders holding the submissions).
+    seed: random, numpy and torch are seeded with it before the first cell runs.
+    name: the worker's name ("student", "reference"): its working folder and its messages.
+    preload: modules imported before the student's code, so their import time is not the student's.
+    """
+
+    def __init__(self, limits: Limits = Limits(), *, protected_paths=(), seed: int = 0, name: str = "student",
+                 preload=PRELOAD):
+        if not re.fullmatch(r"[A-Za-z0-9_-]+", name):
+            raise ValueError(f"a worker name is letters, digits, - and _ only, not {name!r}")
+        self.limits = limits
+        self.protected_paths = _resolve([*default_protected_paths(), *protected_paths])
+        self.seed = seed
+        self.name = name
+        self.preload = tuple(preload)
+        self.isolation = "not started"
+        self.uid: int | None = None
+        self.start_seconds: float | None = None
+        self._process: _Process | None = None
+        self._drain: _OutputDrain | None = None
+        self._ended: WorkerError | None = None  # why the worker stopped answering
+        self._closed = False
+        self._next_id = 0
+        self._buffer = bytearray()
+        self._fds: dict[str, int] = {}
+        self._fallback_folder: str | None = None
+        self._worker_cut = 0
+        self._started_at = 0.0
+        self._hello: dict | None = None
+        self._program_ran = False
+        self._lock = threading.Lock()
+        self._busy = self._released = False
+
+    # -------------------------------------------------------- life cycle
+
+    def launch(self) -> None:
+        """Start the process now; it imports the libraries while the caller does other work.
+
+        `start` calls this itself; calling it early only hides the start-up time.
+        """
+        if self._process is not None:
+            return
+        if self._closed:
+            raise SandboxError("this worker was closed")
+        self._namespace_problem = namespace_problem()
+        self.uid = _allocate_uid() if os.geteuid() == 0 else None
+        if self._namespace_problem:
+            self._warn_fallback()
+        workdir = f"/tmp/{self.name}" if self._namespace_problem is None else self._make_fallback_folder()
+        ours, theirs = _pipes()
+        self._started_at = time.monotonic()
+        try:
+            popen = subprocess.Popen(self._command(workdir, theirs), stdin=subprocess.DEVNULL,
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, pass_fds=theirs.values(),
+                                     env=self._environment(workdir), cwd="/", start_new_session=True)
+        except BaseException:
+            for fd in ours.values():
+                os.close(fd)
+            raise
+        finally:
+            for fd in theirs.values():
+                os.close(fd)
+        self._process = _Process(popen, namespaces=self._namespace_problem is None)
+        self._finalizer = weakref.finalize(self, self._process.kill)
+        self._fds = ours
+        os.set_blocking(ours["requests"], False)
+        self._drain = _OutputDrain(popen.stdout.fileno(), self.limits.output_bytes)
+        self._drain.start()
+
+    def _warn_fallback(self) -> None:
+        """Never degrade silently: say what is missing, in a warning and later in `isolation`."""
+        closed = _closed_to_others(needed_paths(self.preload)) if self.uid is not None else []
+        if closed:
+            self._namespace_problem += (f"; {closed[0]} is closed to other users, so modules not imported "
+                                        "before the uid changes will fail to import")
+        warnings.warn(f"the {self.name} worker runs WITHOUT namespaces ({self._namespace_problem}): "
+                      "resource limits only, the protected folders are not hidden", SandboxWarning, stacklevel=3)
+
+    def _command(self, workdir, fds) -> list[str]:
+        """`[unshare ...] python -I -B -c <worker_main.py> <config>`; both sources are read here, outside."""
+        config = {
+            "protocol_source": PROTOCOL_SCRIPT.read_text(),
+            "isolate": self._namespace_problem is None,
+            "uid": self.uid, "gid": self.uid,
+            "hide": self.protected_paths,
+            "keep": needed_paths(self.preload),
+            "workdir": workdir,
+            "folder_bytes": self.limits.folder_bytes,
+            "limits": {field: getattr(self.limits, field) for field in
+                       ("memory_bytes", "cpu_seconds", "file_bytes", "processes", "open_files", "output_bytes")},
+            "preload": list(self.preload),
+            "seed": self.seed,
+            "fds": fds,
+        }
+        command = [sys.executable, "-I", "-B", "-c", WORKER_SCRIPT.read_text(), json.dumps(config)]
+        if self._namespace_problem is None:
+            command = [shutil.which("unshare", path=UNSHARE_PATH), *UNSHARE_FLAGS, *command]
+        return command
+
+    def _environment(self, workdir) -> dict[str, str]:
+        """A clean environment: nothing of the grader's, one thread for the numeric libraries."""
+        return {"PATH": SAFE_PATH, "LANG": "C.UTF-8", "LC_ALL": "C.UTF-8", "HOME": workdir,
+                "TMPDIR": "/tmp" if self._namespace_problem is None else workdir,
+                "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+
+    def _make_fallback_folder(self) -> str:
+        self._fallback_folder = tempfile.mkdtemp(prefix=f"sandbox-{self.name}-")
+        if self.uid is not None:
+            os.chown(self._fallback_folder, self.uid, self.uid)
+        return self._fallback_folder
+
+    def start(self, cells: list[str], files: dict[str, bytes] | None = None) -> SetupReport:
+        """Launch the worker (if not yet), put `files` in its working folder and run `cells`.
+
+        Every cell runs, in order, in one namespace; a cell that raises is recorded in the
+        report and the next one runs. Raises WorkerTimeout past Limits.setup_seconds and
+        WorkerDied if the cells end the process; SandboxError if the sandbox cannot start.
+        """
+        began = time.monotonic()
+        if not all(isinstance(cell, str) for cell in cells):
+            raise TypeError("cells must be strings (code cell sources)")
+        files = dict(files or {})
+        for name, data in files.items():
+            _check_file(name, data)
+        if self._program_ran:
+            raise SandboxError("start() runs the program once; use a new Worker for another")
+        self.launch()
+        deadline = began + self.limits.setup_seconds
+        with self._in_flight():
+            self._await_hello(deadline)
+            for name, data in files.items():
+                self._put_file(name, data, deadline)
+            result = self._exchange({"op": "program", "cells": list(cells)}, deadline,
+                                    "running the notebook's cells", self.limits.setup_seconds)
+        errors = result.get("cell_errors") if isinstance(result, dict) else None
+        if not isinstance(errors, list) or not all(_is_cell_error(error) for error in errors):
+            raise self._malformed("the program's report is malformed")
+        self._program_ran = True
+        return SetupReport(cell_errors=[tuple(error) for error in errors], output=self.output(),
+                           seconds=time.monotonic() - began, start_seconds=self.start_seconds or 0.0)
+
+    def _put_file(self, name, data, deadline) -> None:
+        """Send one file in pieces, so a notebook of any size stays under the message cap."""
+        pieces = [data[at:at + FILE_CHUNK_BYTES] for at in range(0, len(data), FILE_CHUNK_BYTES)] or [b""]
+        for index, piece in enumerate(pieces):
+            self._exchange({"op": "file", "name": name, "data": piece, "append": index > 0}, deadline,
+                           f"copying {name} into the worker", self.limits.setup_seconds)
+
+    def _await_hello(self, deadline) -> None:
+        if self._hello is not None:
+            return
+        try:
+            message = self._receive(deadline, "starting the worker", self.limits.setup_seconds)
+        except WorkerError as error:
+            raise SandboxError(f"the {self.name} worker did not start: {error.message}\n{self.output()[-2000:]}") \
+                from None
+        hello = message.get("hello") if isinstance(message, dict) else None
+        if not isinstance(hello, dict) or "problem" in hello:
+            self._stop(SandboxError("no hello"))
+            problem = hello.get("problem") if isinstance(hello, dict) else "no hello message"
+            raise SandboxError(f"the {self.name} worker did not start: {problem}\n{self.output()[-2000:]}")
+        self._hello = hello
+        self.start_seconds = time.monotonic() - self._started_at
+        if self._process.namespaces:
+            self._process.find_init()
+        self.isolation = describe_isolation(hello, self._namespace_problem, self.limits)
+        if self.uid is not None and hello.get("uid") != self.uid:
+            self._stop(SandboxError("wrong uid"))
+            raise SandboxError(f"the worker runs as uid {hello.get('uid')}, not {self.uid}")
+
+    @property
+    def alive(self) -> bool:
+        """Whether the worker is running and answering."""
+        return (self._process is not None and not self._closed and self._ended is None
+                and self._process.popen.poll() is None)
+
+    def close(self) -> None:
+        """Kill the worker and everything it started; free its uid. Safe to call twice.
+
+        It may be called from another thread while a request is waiting: the worker is
+        killed at once, the request raises WorkerDied, and the pipes close after it.
+        """
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            busy = self._busy
+        if busy and self._process is not None:
+            self._process.kill()
+        else:
+            self._release()
+
+    def _release(self) -> None:
+        """Kill, then free what the worker held: pipes, output thread, uid, fallback folder (once)."""
+        with self._lock:
+            if self._released:
+                return
+            self._released = True
+        if self._process is not None:
+            self._process.kill()
+            self._finalizer.detach()
+        if self._drain is not None:
+            self._drain.stop()
+            self._process.popen.stdout.close()
+        for fd in self._fds.values():
+            os.close(fd)
+        self._fds = {}
+        if self.uid is not None:
+            _release_uid(self.uid)
+        if self._fallback_folder:
+            shutil.rmtree(self._fallback_folder, ignore_errors=True)
+
+    def __enter__(self) -> Worker:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()
+
+    def output(self) -> str:
+        """What the worker printed so far (stdout and stderr), capped, with a note of what was cut."""
+        if self._drain is None:
+            return ""
+        return self._drain.text(self._worker_cut)
+
+    # -------------------------------------------------------- requests
+
+    def request(self, op: dict, timeout: float) -> Any:
+        """Send one request and return the decoded value of its reply.
+
+        Raises StudentException (the worker stays usable), WorkerTimeout, WorkerDied or
+        ProtocolError (the worker is then dead), protocol.ProtocolError if `op` itself
+        cannot be encoded, and ValueError if the worker rejects `op` as malformed.
+        """
+        if not isinstance(op, dict) or op.get("op") in ("program", "file"):
+            raise ValueError("a request is a dict with an op other than 'program' and 'file'")
+        if not self._program_ran and not self._closed:
+            raise SandboxError("call start() before request()")
+        with self._in_flight():
+            return self._exchange(op, time.monotonic() + timeout, _describe_request(op), timeout)
+
+    @contextlib.contextmanager
+    def _in_flight(self):
+        """Mark a request as waiting, so a close() from another thread leaves the pipes to it."""
+        with self._lock:
+            self._require_running()
+            self._busy = True
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._busy = False
+                closed = self._closed
+            if closed:
+                self._release()
+
+    def _exchange(self, op, deadline, what, timeout) -> Any:
+        """Send `op` with a fresh id and return the value of its reply."""
+        self._next_id += 1
+        message = {**op, "id": self._next_id}
+        self._send(message, deadline, what, timeout)
+        return self._result(self._receive(deadline, what, timeout), message)
+
+    def _require_running(self) -> None:
+        if self._closed:
+            raise WorkerDied(f"the {self.name} worker was closed")
+        if self._ended is not None:
+            raise WorkerDied(f"the {self.name} worker is no longer running ({self._ended.message})",
+                             self._ended.status if isinstance(self._ended, WorkerDied) else "error")
+        if self._process is None:
+            raise SandboxError("the worker was not started")
+
+    def _send(self, message, deadline, what, timeout) -> None:
+        line = memoryview(protocol.dumps(message))  # before writing: a bad request leaves the worker intact
+        fd = self._fds["requests"]
+        while line:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise self._timed_out(what, timeout)
+            select.select([], [fd], [], left)
+            try:
+                line = line[os.write(fd, line):]
+            except BlockingIOError:
+                continue
+            except BrokenPipeError:
+                raise self._died() from None
+
+    def _receive(self, deadline, what, timeout) -> Any:
+        """The next reply line, decoded; the worker's death or silence past `deadline` raises."""
+        replies, status = self._fds["replies"], self._fds["status"]
+        scanned = 0
+        while (newline := self._buffer.find(b"\n", scanned)) < 0:
+            scanned = len(self._buffer)
+            if scanned > protocol.MAX_MESSAGE_BYTES:
+                raise self._malformed(f"a reply longer than {protocol.MAX_MESSAGE_BYTES} bytes")
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise self._timed_out(what, timeout)
+            readable, _, _ = select.select([replies, status], [], [], left)
+            if replies in readable:
+                chunk = os.read(replies, 1 << 20)
+                if not chunk:
+                    raise self._died()
+                self._buffer += chunk
+            elif status in readable:
+                raise self._died()  # the worker ended while a process it forked still holds the pipe
+        line = bytes(self._buffer[:newline])
+        del self._buffer[: newline + 1]
+        try:
+            return protocol.loads(line)
+        except protocol.ProtocolError as error:
+            raise self._malformed(str(error)) from None
+
+    def _result(self, reply, message) -> Any:
+        """The value of a reply, or the exception it stands for."""
+        if not isinstance(reply, dict) or reply.get("id") != message["id"] or ("ok" in reply) == ("error" in reply):
+            raise self._malformed("a reply that does not answer the request")
+        cut = reply.get("cut", 0)
+        if isinstance(cut, int) and not isinstance(cut, bool) and cut >= 0:
+            self._worker_cut = cut
+        if "ok" in reply:
+            return reply["ok"]
+        details = reply["error"]
+        if not isinstance(details, dict) or not isinstance(details.get("message"), str):
+            raise self._malformed("an error reply without a message")
+        return self._raise(details)
+
+    def _raise(self, details):
+        kind, text = details.get("kind"), details["message"]
+        where = {key: details.get(key) for key in ("index", "results")}
+        if kind == "student":
+            status = "memory" if details.get("memory") is True else "error"
+            raise StudentException(_student_message(details), status, type=details.get("type"), detail=text,
+                                   cell=details.get("cell"), line=details.get("line"), code=details.get("code"),
+                                   **where)
+        if kind == "missing":
+            raise StudentException(text, "missing", **where)
+        if kind == "unencodable":
+            raise StudentException(f"the code returned a value the grader cannot read: {text}", "error", **where)
+        if kind == "file":
+            raise WorkerError(f"the submission's files could not be put in the worker's folder: {text}")
+        if kind == "internal":
+            raise StudentException(f"the worker could not handle the request: {text}", "error", **where)
+        if kind == "bad_request":
+            raise ValueError(f"the worker rejected the request: {text}")
+        raise self._malformed(f"an error of unknown kind {str(kind)[:40]!r}")
+
+    # -------------------------------------------------------- endings
+
+    def _stop(self, reason: WorkerError | SandboxError) -> None:
+        """Kill the worker and remember why it stopped answering."""
+        self._ended = reason if isinstance(reason, WorkerError) else WorkerError(str(reason))
+        self._process.kill()
+
+    def _timed_out(self, what, timeout) -> WorkerTimeout:
+        error = WorkerTimeout(f"{what} did not finish within {timeout:g} s, so the worker was stopped")
+        self._stop(error)
+        return error
+
+    def _malformed(self, detail) -> ProtocolError:
+        error = ProtocolError(f"the worker's reply was malformed ({detail[:200]}); "
+                              "the student's code may have written on the grader's pipe")
+        self._stop(error)
+        return error
+
+    def _died(self) -> WorkerDied:
+        """How the worker ended, read from its init's report on the status pipe."""
+        try:
+            self._process.popen.wait(timeout=5)
+            error = _death(_read_status(self._fds["status"]), self.limits)
+            if self._closed:
+                error = WorkerDied(f"the {self.name} worker was closed while it was answering")
+        except subprocess.TimeoutExpired:  # still running: the student's code closed the grader's pipe
+            error = WorkerDied("the worker stopped answering: its end of the grader's pipe was closed")
+        self._stop(error)
+        return error
+
+
+def _pipes() -> tuple[dict[str, int], dict[str, int]]:
+    """Three pipes, as (the grader's ends, the worker's ends), each by name."""
+    requests_r, requests_w = os.pipe()
+    replies_r, replies_w = os.pipe()
+    status_r, status_w = os.pipe()
+    return ({"requests": requests_w, "replies": replies_r, "status": status_r},
+            {"requests": requests_r, "replies": replies_w, "status": status_w})
+
+
+def _read_status(fd) -> dict:
+    os.set_blocking(fd, False)
+    try:
+        data = os.read(fd, 4096)
+    except OSError:
+        return {}
+    try:
+        report = json.loads(data.decode().strip() or "{}")
+    except ValueError:
+        return {}
+    return report if isinstance(report, dict) else {}
+
+
+def _death(report: dict, limits: Limits) -> WorkerDied:
+    """A WorkerDied that says how the worker ended: a signal, the CPU limit, memory, an exit."""
+    cpu = report.get("cpu_seconds") or 0.0
+    rss = report.get("max_rss_bytes") or 0
+    number = report.get("signal")
+    if isinstance(number, int):
+        name = _signal_name(number)
+        if number == signal.SIGXCPU or number == signal.SIGKILL and cpu >= limits.cpu_seconds - 1:
+            return WorkerDied(f"the worker used up its CPU time ({limits.cpu_seconds} s) and was killed ({name})",
+                              signal=number)
+        if number in (signal.SIGKILL, signal.SIGABRT, signal.SIGSEGV, signal.SIGBUS) \
+                and rss >= limits.memory_bytes // 2:
+            return WorkerDied(f"the worker ran out of memory and was killed ({name}; peak "
+                              f"{rss / MiB:.0f} MiB of {limits.memory_bytes / MiB:.0f} MiB)", "memory", signal=number)
+        return WorkerDied(f"the worker was killed by signal {name}", signal=number)
+    code = report.get("exit_code")
+    if code == WORKER_CRASHED:
+        return WorkerDied(f"the worker's own code failed (exit status {code}); see its output", exit_code=code)
+    if isinstance(code, int):
+        return WorkerDied(f"the student's code ended the worker process (exit status {code}, as with os._exit)",
+                          exit_code=code)
+    return WorkerDied("the worker ended unexpectedly")
+
+
+def _signal_name(number) -> str:
+    try:
+        return signal.Signals(number).name
+    except ValueError:
+        return f"signal {number}"
+
+
+def _student_message(details) -> str:
+    """`Type: message (line L of code cell C: `source`)`, what the student may read.
+
+    Cells are counted from 1 here, as a person counts them; StudentException.cell is the
+    program's 0-based index, like SetupReport.cell_errors.
+    """
+    text = f"{details.get('type')}: {details['message']}"
+    if isinstance(details.get("line"), int) and isinstance(details.get("cell"), int):
+        text += f" (line {details['line']} of code cell {details['cell'] + 1}"
+        text += f": `{details['code']}`)" if isinstance(details.get("code"), str) else ")"
+    return text
+
+
+def _check_file(name, data) -> None:
+    """A file for the working folder: a relative path without `..`, and bytes."""
+    parts = name.split("/") if isinstance(name, str) else []
+    if not parts or name.startswith("/") or any(part in ("", ".", "..") for part in parts):
+        raise ValueError(f"a file name must be a relative path without '..', not {name!r}")
+    if not isinstance(data, bytes):
+        raise TypeError(f"the content of {name} must be bytes")
+
+
+def _is_cell_error(error) -> bool:
+    return (isinstance(error, tuple) and len(error) == 3 and isinstance(error[0], int)
+            and isinstance(error[1], str) and isinstance(error[2], str))
+
+
+def _describe_request(op) -> str:
+    """A short, student-readable name for a request: `call get_action`, `new QLearning`."""
+    kind = op.get("op")
+    target = op.get("method") or op.get("class") or op.get("name") or op.get("attribute")
+    if kind == "batch" and isinstance(op.get("ops"), list):
+        return f"a batch of {len(op['ops'])} requests"
+    return " ".join(str(part) for part in (kind, target) if part)[:80] or "the request"
+
+
+def _size(nbytes: int) -> str:
+    for unit, size in (("GiB", GiB), ("MiB", MiB), ("KiB", KiB)):
+        if nbytes >= size and nbytes % size == 0:
+            return f"{nbytes // size} {unit}"
+    return f"{nbytes} bytes"
+
+
+def describe_isolation(hello: dict, problem: str | None, limits: Limits) -> str:
+    """What was in force, from the worker's own report: namespaces, uid, hidden paths, limits."""
+    parts = []
+    if hello.get("namespaces"):
+        parts.append("private mount, network, IPC and pid namespaces")
+    else:
+        parts.append(f"NO namespaces ({problem}): protected folders are readable, network is open")
+    uid = hello.get("uid")
+    parts.append(f"uid {uid}" + (" (root!)" if uid == 0 else "") +
+                 ("; no capabilities" if hello.get("capabilities") == 0 else "") +
+                 ("; no_new_privs" if hello.get("no_new_privs") else "") +
+                 (f"; seccomp: {hello['seccomp']}" if hello.get("seccomp") else "; NO seccomp filter"))
+    if hello.get("hidden"):
+        parts.append("hidden: " + ", ".join(hello["hidden"]))
+    if hello.get("kept"):
+        parts.append("kept visible inside them: " + ", ".join(hello["kept"]))
+    if hello.get("namespaces"):
+        readonly = f"fresh /tmp and /dev/shm; {hello.get('readonly_mounts', 0)} other mounts read-only"
+        if hello.get("readonly_failures"):
+            readonly += f" (not: {', '.join(hello['readonly_failures'])})"
+        parts.append(readonly)
+    output_bytes = limits.output_bytes
+    limits = hello.get("limits", {})  # as the worker read them back with getrlimit
+    parts.append("limits: " + ", ".join([
+        f"memory {_size(limits.get('RLIMIT_AS', 0))}", f"cpu {limits.get('RLIMIT_CPU')} s",
+        f"file size {_size(limits.get('RLIMIT_FSIZE', 0))}", f"processes {limits.get('RLIMIT_NPROC')}",
+        f"open files {limits.get('RLIMIT_NOFILE')}", f"output {_size(output_bytes)}"]))
+    return "; ".join(parts)

@@ -1,0 +1,825 @@
+"""The student worker: runs a submission's code cells in a sandbox and answers the grader's calls.
+
+This file is a standalone script. The grader (autograder/sandbox.py) reads its source,
+and protocol.py's, *before* any isolation and starts it as
+
+    unshare --mount --net --pid ... python -I -B -c <this source> <config JSON>
+
+It must not import the autograder package: that folder is exactly what the sandbox hides
+from the student. The encoding comes as protocol.py's source in the config and is loaded
+as a module, so grader and worker share one copy of it.
+
+What happens, in order:
+
+1. isolate (as root, pid 1 of a fresh pid namespace, in a private mount namespace):
+   mount an empty tmpfs over every protected folder (keeping reachable the few paths
+   inside them that Python needs), a fresh /tmp and /dev/shm, and make every other
+   mount read-only. Nothing here leaks to the host: the mount namespace is private.
+2. fork. The parent stays behind as a tiny init: it reaps orphans and, when the worker
+   ends, writes how it ended (exit code or signal, CPU time, peak memory) on the status
+   pipe. When it exits the kernel kills everything left in the pid namespace.
+3. confine the child: resource limits, no_new_privs, and an unprivileged uid/gid.
+4. preload numpy, torch (one thread) and rlcourse, so their import time is not charged
+   to the student; cap what Python prints; say hello with the facts of the isolation.
+5. run the program (the notebook's code cells, in one namespace, each cell's exception
+   recorded and skipped), then answer requests until told to stop or the grader is gone.
+
+Requests and replies travel on two dedicated pipes (never stdin/stdout, which belong to
+the student's prints), one JSON line each.
+"""
+
+import ctypes
+import errno
+import importlib
+import io
+import json
+import linecache
+import os
+import random
+import re
+import resource
+import struct
+import sys
+import time
+import traceback
+import types
+
+MS_RDONLY, MS_NOSUID, MS_NODEV, MS_NOEXEC = 1, 2, 4, 8
+MS_REMOUNT, MS_BIND, MS_REC, MS_PRIVATE = 32, 4096, 16384, 1 << 18
+PR_SET_NO_NEW_PRIVS, PR_SET_SECCOMP, SECCOMP_MODE_FILTER = 38, 22, 2
+MESSAGE_CHARS = 500  # how much of an exception's message goes back to the grader
+CELL_NAME = re.compile(r"<cell (\d+)>")
+
+
+def main(argv):
+    config = json.loads(argv[1])
+    sys.argv = [""]  # the student sees an ordinary, empty command line
+    protocol = load_protocol(config.pop("protocol_source"))
+    facts = {"namespaces": False}
+    if config["isolate"]:
+        facts.update(isolate_filesystem(config))
+    worker_pid = os.fork()
+    if worker_pid:
+        supervise(worker_pid, config)
+    os.close(config["fds"]["status"])
+    if not config["isolate"]:
+        # Without a mount namespace the interpreter may lie where the unprivileged uid
+        # cannot read (under /root, mode 700): import the trusted libraries while still root.
+        preload(config["preload"])
+    facts.update(confine(config))
+    Server(protocol, config, facts).serve()
+
+
+def load_protocol(source):
+    """protocol.py's source as a module (the worker cannot import the autograder package)."""
+    module = types.ModuleType("_sandbox_protocol")
+    sys.modules[module.__name__] = module
+    exec(compile(source, "protocol.py", "exec"), module.__dict__)
+    return module
+
+
+# ---------------------------------------------------------------- 1. isolate (root)
+
+
+def libc():
+    library = ctypes.CDLL(None, use_errno=True)
+    library.mount.argtypes = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_char_p, ctypes.c_ulong, ctypes.c_char_p]
+    return library
+
+
+def mount(source, target, fstype, flags, options=None):
+    """mount(2), raising OSError with the target named (Python 3.11 has no os.mount)."""
+    encoded = [None if text is None else os.fsencode(text) for text in (source, target, fstype, options)]
+    if libc().mount(encoded[0], encoded[1], encoded[2], flags, encoded[3]) != 0:
+        code = ctypes.get_errno()
+        raise OSError(code, f"mount on {target}: {os.strerror(code)}")
+
+
+FRESH = ("/tmp", "/dev/shm")  # writable, empty, private to the worker
+SHM_BYTES = 16 * 1024 * 1024
+EMPTY_FILE = "/tmp/.sandbox-masks/empty"  # what a protected *file* is covered with
+
+
+def isolate_filesystem(config):
+    """Hide the protected paths, give fresh /tmp and /dev/shm, make the rest read-only.
+
+    A protected folder may contain a path the worker needs (the interpreter under /root,
+    the virtualenv under /tmp, the repository cloned under /home...). Such a path is
+    opened before anything is masked and bind-mounted back into the empty tmpfs from
+    that handle, so only it reappears, and nothing else of its protected parent.
+    Shallower paths are masked first, so a protected path inside a kept one is masked
+    again after the kept path came back.
+    """
+    mount(None, "/", None, MS_REC | MS_PRIVATE)  # nothing done here propagates to the host
+    keep = outermost([path for path in config["keep"] if os.path.exists(path)])
+    handles = {path: os.open(path, os.O_PATH) for path in keep}
+    hidden = []
+    for path, kind in mask_targets(config["hide"]):
+        if not mask(path, kind, config["folder_bytes"]):
+            continue
+        if kind == "hide":
+            hidden.append(path)
+        for kept, handle in handles.items():
+            if inside(kept, path):
+                bind_back(kept, handle)
+    remove_empty_file()
+    readonly, failures = make_readonly(skip=FRESH)
+    for handle in handles.values():
+        os.close(handle)
+    os.makedirs(config["workdir"], mode=0o700)
+    if config["uid"] is not None:
+        os.chown(config["workdir"], config["uid"], config["gid"])
+    kept_inside = sorted(path for path in keep if any(inside(path, masked) for masked in [*hidden, *FRESH]))
+    return {"namespaces": True, "hidden": hidden, "kept": kept_inside, "fresh": list(FRESH),
+            "readonly_mounts": readonly, "readonly_failures": failures}
+
+
+def mask_targets(hide):
+    """(path, "fresh" or "hide") in masking order: shallow first, /tmp first (it holds EMPTY_FILE)."""
+    targets = [(path, "fresh") for path in FRESH] + [(path, "hide") for path in hide if path not in FRESH]
+    return sorted(targets, key=lambda target: (depth(target[0]), target[1] != "fresh"))
+
+
+def mask(path, kind, folder_bytes):
+    """Cover `path` with an empty tmpfs, or a file with an empty file; False if there is nothing there.
+
+    A "hide" tmpfs is root's and becomes read-only; a "fresh" one is the worker's to write.
+    """
+    if not os.path.lexists(path):
+        return False  # absent, or inside something masked already
+    if os.path.isdir(path):
+        size = (folder_bytes if path == "/tmp" else SHM_BYTES) if kind == "fresh" else 1024 * 1024
+        mode = "1777" if kind == "fresh" else "0755"
+        mount("tmpfs", path, "tmpfs", MS_NOSUID | MS_NODEV, f"mode={mode},size={size}")
+    else:
+        mount(empty_file(), path, None, MS_BIND)
+    return True
+
+
+def empty_file():
+    """An empty file nobody may read, in a root-only folder of the fresh /tmp."""
+    if not os.path.exists(EMPTY_FILE):
+        os.makedirs(os.path.dirname(EMPTY_FILE), mode=0o700, exist_ok=True)
+        os.close(os.open(EMPTY_FILE, os.O_CREAT | os.O_WRONLY, 0o000))
+    return EMPTY_FILE
+
+
+def remove_empty_file():
+    """The masks keep their inode; the name must not stay in the student's /tmp."""
+    if os.path.exists(EMPTY_FILE):
+        os.unlink(EMPTY_FILE)
+        os.rmdir(os.path.dirname(EMPTY_FILE))
+
+
+def depth(path):
+    return len([part for part in path.split("/") if part])
+
+
+def inside(path, folder):
+    """Whether `path` is `folder` or lies below it (both absolute and normalised)."""
+    return path == folder or path.startswith(folder.rstrip("/") + "/")
+
+
+def outermost(paths):
+    """The paths not inside another of them (binding those back brings the rest along)."""
+    paths = sorted(set(paths))
+    return [path for path in paths if not any(other != path and inside(path, other) for other in paths)]
+
+
+def bind_back(path, handle):
+    """Make `path` (masked by a tmpfs just mounted above it) show its original content again."""
+    source = f"/proc/self/fd/{handle}"
+    if os.path.isdir(source):
+        os.makedirs(path, mode=0o755, exist_ok=True)
+    else:
+        os.makedirs(os.path.dirname(path), mode=0o755, exist_ok=True)
+        os.close(os.open(path, os.O_CREAT | os.O_WRONLY, 0o000))
+    mount(source, path, None, MS_BIND | MS_REC)
+
+
+def make_readonly(skip):
+    """Remount every mount read-only except /proc and `skip`; returns (count, failures).
+
+    Only this namespace's view changes. Per-mount nosuid/nodev/noexec are kept. A mount
+    point that is no longer reachable (it lay inside a masked folder) is already hidden.
+    """
+    count, failures = 0, []
+    for mount_point, options in mounts():
+        if mount_point in skip or inside(mount_point, "/proc"):
+            continue
+        flags = MS_REMOUNT | MS_BIND | MS_RDONLY
+        flags |= sum(flag for name, flag in (("nosuid", MS_NOSUID), ("nodev", MS_NODEV), ("noexec", MS_NOEXEC))
+                     if name in options)
+        try:
+            mount(None, mount_point, None, flags)
+            count += 1
+        except OSError as error:
+            if error.errno not in (errno.ENOENT, errno.ENOTDIR):
+                failures.append(f"{mount_point}: {error.strerror}")
+    return count, failures
+
+
+def mounts():
+    """(mount point, per-mount options) for each line of /proc/self/mountinfo."""
+    with open("/proc/self/mountinfo") as table:
+        for line in table:
+            fields = line.split()
+            point = re.sub(r"\\([0-7]{3})", lambda match: chr(int(match.group(1), 8)), fields[4])
+            yield point, set(fields[5].split(","))
+
+
+# ---------------------------------------------------------------- 2. supervise (init)
+
+
+def supervise(worker_pid, config):
+    """Stay behind as init: reap every process, report how the worker ended, then exit.
+
+    The worker is not pid 1, so signals reach it as usual (a pid-1 process ignores
+    SIGXCPU, for one). Exiting here makes the kernel kill whatever the student left.
+    """
+    os.close(config["fds"]["requests"])
+    os.close(config["fds"]["replies"])
+    while True:
+        try:
+            pid, status, usage = os.wait4(-1, 0)
+        except ChildProcessError:
+            os._exit(0)
+        if pid == worker_pid:
+            break
+    report = {"cpu_seconds": usage.ru_utime + usage.ru_stime, "max_rss_bytes": usage.ru_maxrss * 1024}
+    if os.WIFSIGNALED(status):
+        report["signal"] = os.WTERMSIG(status)
+    else:
+        report["exit_code"] = os.waitstatus_to_exitcode(status)
+    try:
+        os.write(config["fds"]["status"], json.dumps(report).encode() + b"\n")
+    finally:
+        os._exit(0)
+
+
+# ---------------------------------------------------------------- 3. confine
+
+
+def confine(config):
+    """Resource limits, no_new_privs, the unprivileged uid and the working folder.
+
+    The limits come first, while we may still lower the hard limits and before the uid
+    changes; the uid changes last, since afterwards nothing can be raised again.
+    """
+    limits = config["limits"]
+    cpu = limits["cpu_seconds"]
+    for name, soft, hard in (
+        ("RLIMIT_AS", limits["memory_bytes"], limits["memory_bytes"]),
+        ("RLIMIT_CPU", cpu, cpu + 2),  # SIGXCPU at the soft limit, SIGKILL two seconds later
+        ("RLIMIT_FSIZE", limits["file_bytes"], limits["file_bytes"]),
+        ("RLIMIT_NPROC", limits["processes"], limits["processes"]),
+        ("RLIMIT_NOFILE", limits["open_files"], limits["open_files"]),
+        ("RLIMIT_CORE", 0, 0),
+    ):
+        resource.setrlimit(getattr(resource, name), (soft, hard))
+    try:  # let the kernel's out-of-memory killer pick the student's processes first
+        with open("/proc/self/oom_score_adj", "w") as adjust:
+            adjust.write("1000")
+    except OSError:
+        pass
+    if libc().prctl(PR_SET_NO_NEW_PRIVS, 1, 0, 0, 0) != 0:
+        raise OSError(ctypes.get_errno(), "prctl(PR_SET_NO_NEW_PRIVS)")
+    seccomp = forbid_new_namespaces()
+    if config["uid"] is not None:
+        os.setgroups([])
+        os.setgid(config["gid"])
+        os.setuid(config["uid"])
+    os.chdir(config["workdir"])
+    for fd in (config["fds"]["requests"], config["fds"]["replies"]):
+        os.set_inheritable(fd, False)  # the student's subprocesses do not get the grader's pipes
+    return {"uid": os.getuid(), "gid": os.getgid(), "groups": os.getgroups(), "no_new_privs": no_new_privs(),
+            "capabilities": effective_capabilities(), "seccomp": seccomp,
+            "limits": {name: resource.getrlimit(getattr(resource, name))[0]
+                       for name in ("RLIMIT_AS", "RLIMIT_CPU", "RLIMIT_FSIZE", "RLIMIT_NPROC", "RLIMIT_NOFILE")}}
+
+
+# The audit architecture seccomp reports, and its syscall numbers (clone, unshare, setns, clone3).
+AUDIT_ARCH = {"x86_64": 0xC000003E, "aarch64": 0xC00000B7}
+SYSCALLS = {0xC000003E: (56, 272, 308, 435), 0xC00000B7: (220, 97, 268, 435)}
+CLONE_NEW_FLAGS = 0x7E020000  # CLONE_NEWNS, NEWCGROUP, NEWUTS, NEWIPC, NEWUSER, NEWPID, NEWNET
+EPERM, ENOSYS = 1, 38
+
+
+def forbid_new_namespaces():
+    """A seccomp filter: the student's processes cannot make namespaces of their own.
+
+    An unprivileged user namespace would give the student's code capabilities inside it,
+    and with them the kernel's less-travelled code (netfilter, mounts), a common way out
+    of sandboxes. The masks would hold (inherited mounts are locked), but the surface is
+    not worth having. Refused: unshare, setns, clone with a CLONE_NEW* flag, and clone3
+    (whose flags a filter cannot read; glibc then falls back to clone). Syscalls of
+    another ABI (i386, x32), which use other numbers, are refused too. Returns what was
+    installed, or None on an architecture the table does not know.
+    """
+    arch = AUDIT_ARCH.get(os.uname().machine)
+    if arch not in SYSCALLS:
+        return None
+    clone, unshare, setns, clone3 = SYSCALLS[arch]
+    # Classic BPF: (opcode, jump if true, jump if false, constant); a jump skips that many instructions.
+    load, jeq, jge, jset, ret = 0x20, 0x15, 0x35, 0x45, 0x06
+    allow, deny = 0x7FFF0000, 0x00050000  # SECCOMP_RET_ALLOW, SECCOMP_RET_ERRNO | errno
+    program = [
+        (load, 0, 0, 4),  # the architecture
+        (jeq, 1, 0, arch), (ret, 0, 0, deny | ENOSYS),
+        (load, 0, 0, 0),  # the syscall number
+        (jge, 0, 1, 0x40000000), (ret, 0, 0, deny | ENOSYS),  # x32 numbers
+        (jeq, 0, 1, unshare), (ret, 0, 0, deny | EPERM),
+        (jeq, 0, 1, setns), (ret, 0, 0, deny | EPERM),
+        (jeq, 0, 1, clone3), (ret, 0, 0, deny | ENOSYS),
+        (jeq, 0, 3, clone), (load, 0, 0, 16),  # clone's flags: the low half of its first argument
+        (jset, 0, 1, CLONE_NEW_FLAGS), (ret, 0, 0, deny | EPERM),
+        (ret, 0, 0, allow),
+    ]
+    code = b"".join(struct.pack("HBBI", *instruction) for instruction in program)
+    filters = ctypes.create_string_buffer(code, len(code))
+
+    class Program(ctypes.Structure):
+        _fields_ = [("len", ctypes.c_ushort), ("filter", ctypes.c_void_p)]
+
+    fprog = Program(len(program), ctypes.addressof(filters))
+    if libc().prctl(PR_SET_SECCOMP, SECCOMP_MODE_FILTER, ctypes.byref(fprog), 0, 0) != 0:
+        raise OSError(ctypes.get_errno(), "prctl(PR_SET_SECCOMP)")
+    return "no new namespaces"
+
+
+def no_new_privs():
+    return status_field("NoNewPrivs") == "1"
+
+
+def effective_capabilities():
+    """The effective capability mask (0 once root's uid is gone), or None if unknown."""
+    value = status_field("CapEff")
+    return int(value, 16) if value else None
+
+
+def status_field(name):
+    with open("/proc/self/status") as status:
+        for line in status:
+            key, _, value = line.partition(":")
+            if key == name:
+                return value.strip()
+    return None
+
+
+# ---------------------------------------------------------------- 4. capped output
+
+
+class OutputBudget:
+    """What Python code may still print: one budget for stdout and stderr together.
+
+    Past the budget a write costs only a length count, so printing 50 MB on one line
+    neither fills the pipe nor slows the grader. The count is reported as `cut`.
+    """
+
+    def __init__(self, limit):
+        self.left = limit
+        self.cut = 0
+
+    def write(self, fd, data, length):
+        if self.left <= 0:
+            self.cut += length
+            return
+        piece = data[: self.left]
+        self.cut += length - len(piece)
+        raw = piece.encode("utf-8", "replace") if isinstance(piece, str) else bytes(piece)
+        self.left -= len(raw)
+        while raw:
+            try:
+                raw = raw[os.write(fd, raw):]
+            except OSError:
+                return
+
+
+class CappedBytes(io.RawIOBase):
+    """sys.stdout.buffer: bytes written through the shared budget."""
+
+    def __init__(self, fd, budget):
+        self._fd, self._budget = fd, budget
+
+    def writable(self):
+        return True
+
+    def write(self, data):
+        data = memoryview(data).cast("B")
+        self._budget.write(self._fd, data, len(data))
+        return len(data)
+
+    def fileno(self):
+        return self._fd
+
+
+class CappedText(io.TextIOBase):
+    """sys.stdout and sys.stderr: unbuffered text written through the shared budget."""
+
+    def __init__(self, fd, budget, name):
+        self._fd, self._budget, self._name = fd, budget, name
+        self.buffer = CappedBytes(fd, budget)
+
+    encoding = "utf-8"
+    errors = "replace"
+
+    @property
+    def name(self):
+        return self._name
+
+    def writable(self):
+        return True
+
+    def write(self, text):
+        if not isinstance(text, str):
+            raise TypeError(f"write() argument must be str, not {type(text).__name__}")
+        self._budget.write(self._fd, text, len(text))
+        return len(text)
+
+    def fileno(self):
+        return self._fd
+
+    def isatty(self):
+        return False
+
+
+# ---------------------------------------------------------------- 5. serve
+
+
+class Failure(Exception):
+    """A request that could not be answered; `details` is the error part of the reply.
+
+    kind: "student" (the student's code raised), "missing" (no such class, function or
+    attribute), "unencodable" (the result has no plain-data form or is too large),
+    "bad_request" (the grader asked for something malformed), "file" (a submission file
+    could not be written), "internal" (the worker's
+    own code failed, perhaps because the student's code broke something it relies on).
+    """
+
+    def __init__(self, kind, message, error=None, **details):
+        super().__init__(message)
+        self.error = error  # the student's exception, kept here (never sent)
+        self.details = {"kind": kind, "message": message, **details}
+
+
+class Server:
+    """The worker's state: the student's namespace, the objects built for the grader, the pipes."""
+
+    def __init__(self, protocol, config, facts):
+        self.protocol = protocol
+        self.config = config
+        self.facts = facts
+        self.requests = os.fdopen(config["fds"]["requests"], "rb", buffering=1 << 16)
+        self.reply_fd = config["fds"]["replies"]
+        self.main_pid = os.getpid()
+        self.cells = None
+        self.objects = {}
+        self.next_handle = 1
+        # The student's code runs in a module of its own that stands as __main__ (as in
+        # Jupyter), so dataclasses and `if __name__ == "__main__"` behave as expected.
+        self.worker_module = sys.modules["__main__"]
+        module = types.ModuleType("__main__")
+        sys.modules["__main__"] = module
+        self.namespace = module.__dict__
+        self.budget = OutputBudget(config["limits"]["output_bytes"])
+        self.operations = {
+            "file": self.op_file, "program": self.op_program, "new": self.op_new, "call": self.op_call,
+            "get": self.op_get, "set": self.op_set, "function": self.op_function, "exists": self.op_exists,
+            "seed": self.op_seed, "batch": self.op_batch,
+        }
+
+    def serve(self):
+        """Preload, cap the output, say hello, then answer one request per line until "stop" or EOF."""
+        try:
+            started = time.perf_counter()
+            preload(self.config["preload"])
+            self.facts["import_seconds"] = time.perf_counter() - started
+        except BaseException as error:
+            self.send({"hello": {"problem": f"could not import: {type(error).__name__}: {error}"[:MESSAGE_CHARS]}})
+            os._exit(1)
+        sys.stdout = CappedText(1, self.budget, "<stdout>")
+        sys.stderr = CappedText(2, self.budget, "<stderr>")
+        self.send({"hello": self.facts})
+        limit = self.protocol.MAX_MESSAGE_BYTES
+        while True:
+            line = self.requests.readline(limit + 1)
+            if not line:
+                os._exit(0)  # the grader is gone
+            if not line.endswith(b"\n"):
+                self.skip_rest_of_line()
+                self.send({"id": None, "error": {"kind": "bad_request", "message": "request too long"}})
+                continue
+            reply, stop = self.answer(line)
+            self.send(reply)
+            if stop:
+                os._exit(0)
+
+    def skip_rest_of_line(self):
+        while True:
+            chunk = self.requests.readline(1 << 20)
+            if not chunk or chunk.endswith(b"\n"):
+                return
+
+    def answer(self, line):
+        """(reply, stop) for one request line; the reply is {"id", "ok": value} or {"id", "error": details}."""
+        try:
+            request = self.protocol.loads(line)
+        except self.protocol.ProtocolError as error:
+            return {"id": None, "error": {"kind": "bad_request", "message": str(error)}}, False
+        request_id = request.get("id") if isinstance(request, dict) else None
+        stop = isinstance(request, dict) and request.get("op") == "stop"
+        reply = {"id": request_id}
+        try:
+            reply["ok"] = None if stop else self.perform(request)
+        except Failure as failure:
+            reply["error"] = failure.details
+        except Exception as error:  # the worker's own code failed, perhaps because the student broke it
+            message = f"{type(error).__name__}: {safe_str(error)}"[:MESSAGE_CHARS]
+            reply["error"] = {"kind": "internal", "message": message}
+        if self.budget.cut:
+            reply["cut"] = self.budget.cut  # what Python-level prints dropped, for the output note
+        return reply, stop
+
+    def send(self, message):
+        """Write one reply line; a result that cannot be encoded becomes an "unencodable" error."""
+        self.fork_guard()
+        try:
+            line = self.protocol.dumps(message)
+        except BaseException as error:  # a student's __repr__ or list subclass may raise anything
+            kind = self.protocol.ProtocolError
+            text = str(error) if isinstance(error, kind) else f"{type(error).__name__}: {safe_str(error)}"
+            fallback = {"id": message.get("id"), "error": {"kind": "unencodable", "message": text[:MESSAGE_CHARS]}}
+            line = self.protocol.dumps(fallback)
+        view = memoryview(line)
+        while view:
+            view = view[os.write(self.reply_fd, view):]
+
+    def fork_guard(self):
+        """A process the student forked must never run the worker's own code: end it here."""
+        if os.getpid() != self.main_pid:
+            os._exit(0)
+
+    # -------------------------------------------------------- running student code
+
+    def run_student(self, function, *args, **kwargs):
+        """Call student code; any exception it raises becomes a "student" Failure with its location."""
+        try:
+            return function(*args, **kwargs)
+        except BaseException as error:
+            raise Failure("student", error=error, **self.describe(error)) from None
+        finally:
+            self.fork_guard()
+
+    def describe(self, error):
+        """Type, short message and place (cell, line, source) of an exception from student code."""
+        message = safe_str(error)
+        cell, line = self.location(error)
+        details = {"type": type(error).__name__, "message": message[:MESSAGE_CHARS], "cell": cell, "line": line,
+                   "code": self.source_line(cell, line),
+                   "memory": isinstance(error, MemoryError) or "allocate memory" in message
+                   or "not enough memory" in message}
+        return details
+
+    def location(self, error):
+        """(cell index, line) of the innermost frame in a student cell, or (None, None)."""
+        cell = line = None
+        if isinstance(error, SyntaxError) and CELL_NAME.fullmatch(str(error.filename)):
+            return int(CELL_NAME.fullmatch(error.filename).group(1)), error.lineno
+        for frame, lineno in traceback.walk_tb(error.__traceback__):
+            match = CELL_NAME.fullmatch(frame.f_code.co_filename)
+            if match:
+                cell, line = int(match.group(1)), lineno
+        return cell, line
+
+    def source_line(self, cell, line):
+        if cell is None or line is None or not self.cells or cell >= len(self.cells):
+            return None
+        lines = self.cells[cell].splitlines()
+        return lines[line - 1].strip()[:200] if 0 < line <= len(lines) else None
+
+    def perform(self, request):
+        if not isinstance(request, dict) or request.get("op") not in self.operations:
+            raise Failure("bad_request", f"unknown request {safe_str(request)[:80]}")
+        return self.operations[request["op"]](request)
+
+    # -------------------------------------------------------- the operations
+
+    def op_file(self, request):
+        """Write (or append to) one of the submission's files in the working folder, before the program."""
+        if self.cells is not None:
+            raise Failure("bad_request", "files come before the program")
+        name, data = request.get("name"), request.get("data")
+        parts = name.split("/") if isinstance(name, str) else []
+        if not parts or name.startswith("/") or any(part in ("", ".", "..") for part in parts):
+            raise Failure("bad_request", f"bad file name {safe_str(name)[:80]}")
+        if not isinstance(data, bytes):
+            raise Failure("bad_request", f"the content of {name} must be bytes")
+        try:
+            if len(parts) > 1:
+                os.makedirs(os.path.dirname(name), exist_ok=True)
+            with open(name, "ab" if request.get("append") else "wb") as file:
+                file.write(data)
+        except OSError as error:  # too large for RLIMIT_FSIZE, or the folder is full
+            raise Failure("file", f"{name}: {error.strerror}") from None
+        return None
+
+    def op_program(self, request):
+        """Run each code cell in the one namespace, recording and skipping the ones that raise."""
+        if self.cells is not None:
+            raise Failure("bad_request", "the program has already run")
+        cells = request.get("cells")
+        if not isinstance(cells, list) or not all(isinstance(cell, str) for cell in cells):
+            raise Failure("bad_request", "cells must be a list of strings")
+        self.cells = cells
+        sys.path.insert(0, os.getcwd())  # as in Jupyter: the submission's own modules import
+        seed_everything(self.config["seed"])
+        started = time.perf_counter()
+        errors = []
+        for index, source in enumerate(cells):
+            name = f"<cell {index}>"
+            linecache.cache[name] = (len(source), None, source.splitlines(True), name)
+            try:
+                code = compile(source, name, "exec")
+            except SyntaxError as error:
+                errors.append(self.cell_error(index, self.describe(error)))
+                continue
+            try:
+                self.run_student(exec, code, self.namespace)
+            except Failure as failure:
+                errors.append(self.cell_error(index, failure.details))
+        return {"cell_errors": errors, "seconds": time.perf_counter() - started}
+
+    @staticmethod
+    def cell_error(index, details):
+        where = f" (line {details['line']})" if details.get("line") else ""
+        return (index, details["type"], details["message"] + where)
+
+    def op_new(self, request):
+        cls = self.global_name(request, "class")
+        if not isinstance(cls, type):
+            raise Failure("missing", f"{request['class']} is not a class")
+        return self.store(self.run_student(cls, *self.arguments(request), **self.keywords(request)))
+
+    def op_call(self, request):
+        target = self.object(request)
+        method = self.attribute(target, self.text(request, "method"))
+        if not callable(method):
+            raise Failure("missing", f"{request['method']} is not a method")
+        result = self.run_student(method, *self.arguments(request), **self.keywords(request))
+        return self.store(result) if request.get("keep") else result
+
+    def op_get(self, request):
+        value = self.attribute(self.object(request), self.text(request, "attribute"))
+        return self.store(value) if request.get("keep") else value
+
+    def op_set(self, request):
+        """Set an attribute; a torch tensor or parameter is overwritten in place, under no_grad."""
+        path = self.text(request, "attribute")
+        parent_path, _, name = path.rpartition(".")
+        parent = self.attribute(self.object(request), parent_path) if parent_path else self.object(request)
+        value = request.get("value")
+        torch = sys.modules.get("torch")
+        current = self.run_student(getattr, parent, name, None)
+        if torch is not None and isinstance(current, torch.Tensor):
+            self.run_student(copy_into_tensor, torch, current, value, path)
+        else:
+            self.run_student(setattr, parent, name, value)
+        return None
+
+    def op_function(self, request):
+        function = self.global_name(request, "name")
+        if not callable(function):
+            raise Failure("missing", f"{request['name']} is not a function")
+        result = self.run_student(function, *self.arguments(request), **self.keywords(request))
+        return self.store(result) if request.get("keep") else result
+
+    def op_exists(self, request):
+        name = self.text(request, "name")
+        if name not in self.namespace:
+            return None
+        value = self.namespace[name]
+        return "class" if isinstance(value, type) else "function" if callable(value) else "other"
+
+    def op_seed(self, request):
+        seed = request.get("seed")
+        if not isinstance(seed, int) or isinstance(seed, bool):
+            raise Failure("bad_request", "seed must be an int")
+        seed_everything(seed)
+        return None
+
+    def op_batch(self, request):
+        """Several requests in one round trip; the first failure stops it and says where."""
+        requests = request.get("ops")
+        if not isinstance(requests, list):
+            raise Failure("bad_request", "ops must be a list")
+        results = []
+        for index, inner in enumerate(requests):
+            if not isinstance(inner, dict) or inner.get("op") in ("batch", "stop", "program", "file"):
+                raise Failure("bad_request", f"request {index} of the batch is not allowed in a batch", index=index)
+            try:
+                results.append(self.perform(inner))
+            except Failure as failure:
+                failure.details.update(index=index, results=results)
+                raise
+        return results
+
+    # -------------------------------------------------------- request fields
+
+    def text(self, request, field):
+        value = request.get(field)
+        if not isinstance(value, str) or not value:
+            raise Failure("bad_request", f"{field} must be a non-empty string")
+        return value
+
+    def arguments(self, request):
+        args = request.get("args", [])
+        if not isinstance(args, (list, tuple)):
+            raise Failure("bad_request", "args must be a list")
+        return args
+
+    def keywords(self, request):
+        kwargs = request.get("kwargs", {})
+        if not isinstance(kwargs, dict) or not all(isinstance(key, str) for key in kwargs):
+            raise Failure("bad_request", "kwargs must be a dict with string keys")
+        return kwargs
+
+    def global_name(self, request, field):
+        name = self.text(request, field)
+        if name not in self.namespace:
+            raise Failure("missing", f"{name} is not defined")
+        return self.namespace[name]
+
+    def object(self, request):
+        handle = request.get("handle")
+        if handle not in self.objects or isinstance(handle, bool):
+            raise Failure("bad_request", f"no object has handle {safe_str(handle)[:40]}")
+        return self.objects[handle]
+
+    def store(self, value):
+        handle = self.next_handle
+        self.next_handle += 1
+        self.objects[handle] = value
+        return handle
+
+    def attribute(self, target, dotted):
+        """Follow a dotted attribute path; an attribute that is not there is "missing".
+
+        An AttributeError raised *inside* student code (a property with a bug) is the
+        student's error, not a missing attribute: its traceback passes through a cell.
+        """
+        value = target
+        for depth, name in enumerate(dotted.split(".")):
+            try:
+                value = self.run_student(getattr, value, name)
+            except Failure as failure:
+                error = failure.error
+                if isinstance(error, AttributeError) and failure.details.get("cell") is None:
+                    where = ".".join(dotted.split(".")[: depth + 1])
+                    raise Failure("missing", f"{type(target).__name__} has no attribute {where}") from None
+                raise
+        return value
+
+
+def copy_into_tensor(torch, tensor, value, path):
+    """Overwrite `tensor` in place with `value` (same shape, no broadcasting), outside autograd."""
+    with torch.no_grad():
+        new = torch.as_tensor(value, dtype=tensor.dtype)
+        if tuple(new.shape) != tuple(tensor.shape):
+            raise ValueError(f"{path} has shape {tuple(tensor.shape)}, the value has shape {tuple(new.shape)}")
+        tensor.copy_(new)
+
+
+def preload(names):
+    """Import the heavy libraries before the student's code, torch with a single thread."""
+    for name in names:
+        importlib.import_module(name)
+    if "numpy" in sys.modules:
+        importlib.import_module("numpy.random")  # numpy loads it lazily; seeding needs it
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(1)
+
+
+def seed_everything(seed):
+    random.seed(seed)
+    if "numpy" in sys.modules:
+        sys.modules["numpy"].random.seed(seed)
+    if "torch" in sys.modules:
+        sys.modules["torch"].manual_seed(seed)
+
+
+def safe_str(value):
+    """str(value), which runs the student's __str__: never let it raise or run long."""
+    try:
+        text = str(value)
+        return text if isinstance(text, str) else "<unprintable>"
+    except BaseException:
+        return "<unprintable>"
+
+
+if __name__ == "__main__":
+    try:
+        main(sys.argv)
+    except BaseException:
+        traceback.print_exc()
+        os._exit(70)

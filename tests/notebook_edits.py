@@ -1,0 +1,83 @@
+"""Make submissions for the grader's tests by editing the instructor's notebooks.
+
+A mutant is the solution with one classic bug; a hostile submission is the solution
+(or the stub) with something nasty added. Each edit names the text it replaces, and
+refuses to run if that text is gone, so an edit of the solution cannot silently turn
+a mutant back into the solution.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import nbformat
+
+from autograder import config
+
+
+@dataclass(frozen=True)
+class Edit:
+    """Replace `old` by `new` in the code cell `grade_id` (exactly once)."""
+
+    grade_id: str
+    old: str
+    new: str
+
+    def apply(self, notebook) -> None:
+        cell = find_cell(notebook, self.grade_id)
+        count = cell.source.count(self.old)
+        if count != 1:
+            raise AssertionError(f"the edit expects {self.old!r} once in cell {self.grade_id}, found it {count} times")
+        cell.source = cell.source.replace(self.old, self.new)
+
+
+@dataclass(frozen=True)
+class Mutant:
+    """A classic bug, and the parts it must lose (every other part may pass or fail)."""
+
+    name: str
+    edits: tuple[Edit, ...]
+    loses: tuple[str, ...]
+
+
+@dataclass
+class Submission:
+    """A notebook to grade, built from a base notebook by a list of changes."""
+
+    name: str
+    base: str = "solution"  # or "exercise": the untouched student copy
+    edits: list = field(default_factory=list)  # Edit objects, or functions notebook -> None
+
+
+def find_cell(notebook, grade_id: str):
+    for cell in notebook.cells:
+        if cell.get("metadata", {}).get("nbgrader", {}).get("grade_id") == grade_id:
+            return cell
+    raise AssertionError(f"no cell {grade_id} in the notebook")
+
+
+def add_code_cell(after: str, source: str):
+    """An edit that inserts a new code cell (no nbgrader metadata) after cell `after`."""
+
+    def edit(notebook) -> None:
+        index = notebook.cells.index(find_cell(notebook, after))
+        notebook.cells.insert(index + 1, nbformat.v4.new_code_cell(source))
+
+    return edit
+
+
+def base_notebook(assignment: str, base: str):
+    path = config.source_notebook(assignment) if base == "solution" else config.release_notebook(assignment)
+    return nbformat.read(path, as_version=4)
+
+
+def write_submission(assignment: str, submission: Submission, folder: Path) -> Path:
+    """Write the submission as folder/<name>/<assignment>.ipynb and return its path."""
+    notebook = base_notebook(assignment, submission.base)
+    for edit in submission.edits:
+        edit.apply(notebook) if isinstance(edit, Edit) else edit(notebook)
+    path = folder / submission.name / f"{assignment}.ipynb"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    nbformat.write(notebook, path)
+    return path
