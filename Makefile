@@ -9,7 +9,7 @@ BOOK_FLAGS := --config _config.yml --toc _toc.yml -W -n --keep-going
 
 include exercises.mk
 
-.PHONY: help book test venv clean
+.PHONY: help book test venv student-bundle clean
 
 help:  ## List the targets
 	@grep -hE '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -37,6 +37,9 @@ _build/.inputs-stamp: $(wildcard rlcourse/*.py book/*.py solutions/*/*.ipynb)
 
 test: $(STAMP)  ## Run the whole test suite (it includes a book build)
 	$(BIN)/python -m pytest
+
+student-bundle: $(STAMP)  ## Zip what a student receives (exercises, rlcourse, requirements) into _build/student-bundle.zip
+	$(BIN)/python -m autograder bundle --output _build/student-bundle.zip
 
 clean:  ## Remove the built book and its execution cache
 	rm -rf _build

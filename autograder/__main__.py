@@ -2,6 +2,7 @@
 
     python -m autograder grade ASSIGNMENT [PATH ...] [--student ID] [--workers N] [--seed N] [--json FILE]
     python -m autograder export --format csv|gradescope [--assignment A] [--output PATH] ...
+    python -m autograder bundle [--output ZIP]
 
 `grade` exits 0 whenever grading ran, whatever the students scored, and non-zero
 with a message that says what to fix for a bad path, an unknown assignment or a
@@ -20,7 +21,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from . import config, export, feedback, gradebook, reports
+from . import bundle, config, export, feedback, gradebook, reports
 from .grader import AssignmentKit, Grader, GraderError
 from .results import report_json
 from .submissions import SubmissionPathError, open_submissions
@@ -61,6 +62,9 @@ def parser() -> argparse.ArgumentParser:
     exporter.add_argument("--student", help="with gradescope: the student whose results.json to write")
     exporter.add_argument("--roster", type=Path, help="a file with one student id per line, to list who did not submit")
     exporter.add_argument("--course", type=Path, default=config.COURSE_DIR, help="nbgrader's course folder")
+
+    packer = commands.add_parser("bundle", help="write the student bundle (a zip of what students receive)")
+    packer.add_argument("--output", type=Path, default=config.REPO_ROOT / "_build" / "student-bundle.zip")
     return top
 
 
@@ -184,8 +188,11 @@ def read_roster(path: Path) -> list[str]:
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
     try:
+        if args.command == "bundle":
+            print(f"wrote {bundle.write_bundle(args.output)}")
+            return 0
         return grade(args) if args.command == "grade" else export_grades(args)
-    except (UsageError, SubmissionPathError, reports.ReportError) as error:
+    except (UsageError, SubmissionPathError, reports.ReportError, FileNotFoundError, bundle.LeakError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     except GraderError as error:

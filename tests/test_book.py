@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from autograder import leaks
 from rlcourse import FlakyTramMDP, value_iteration
 
 ANSI_COLOUR = re.compile(r"\x1b\[[0-9;]*m")
@@ -72,7 +73,8 @@ def parse(path):
 @pytest.mark.book
 def test_book_builds_and_rebuilds_without_executing(repo_root):
     """`make book`'s command builds the book; the landing page shows the tram figure (with alt text) and the
-    optimal start value glued from an executed cell; building again executes no notebook.
+    optimal start value glued from an executed cell; no page shows solution or hidden-test text; building
+    again executes no notebook.
 
     How "executed no notebook" is detected. myst-nb (execution mode `cache`) logs "Executing notebook ..."
     whenever it runs a notebook, and every successful run adds a record, with a fresh timestamp, to
@@ -106,6 +108,9 @@ def test_book_builds_and_rebuilds_without_executing(repo_root):
 
     records = cache_records(repo_root)
     assert records, "the executed notebooks are stored in jupyter-cache"
+
+    leaked = leaks.scan_path(html)
+    assert not leaked, "the built book shows solution or hidden-test text:\n" + "\n".join(map(str, leaked))
 
     # A second `make book`: nothing changed, nothing executed.
     code, output = build_book(repo_root)

@@ -1,0 +1,62 @@
+"""The student bundle: a zip with what a student receives and nothing else.
+
+    exercises/<assignment>/<assignment>.ipynb   the generated student copies
+    rlcourse/                                  the library the exercises import
+    requirements.txt, environment.yml          the pinned environment
+    pyproject.toml, README.md                  from autograder/student/: install rlcourse, how to work and submit
+
+Nothing else of the repository goes in: no solutions, no autograder, no tests. The
+leak scan of `leaks.py` runs over the finished zip and refuses it if any secret line
+is inside.
+"""
+
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+
+from . import config, leaks
+
+STUDENT_FILES = config.AUTOGRADER_DIR / "student"
+# Fixed timestamps, so the same inputs give the same zip.
+ZIP_DATE = (2026, 1, 1, 0, 0, 0)
+
+
+class LeakError(RuntimeError):
+    """The bundle would contain solution or hidden-test text."""
+
+
+def bundle_members() -> dict[str, Path]:
+    """Name in the zip -> file on disk, for every file of the bundle."""
+    root = config.REPO_ROOT
+    members = {
+        "README.md": STUDENT_FILES / "README.md",
+        "pyproject.toml": STUDENT_FILES / "pyproject.toml",
+        "requirements.txt": root / "requirements.txt",
+        "environment.yml": root / "environment.yml",
+    }
+    for path in sorted((root / "rlcourse").glob("*.py")):
+        members[f"rlcourse/{path.name}"] = path
+    for assignment in config.ASSIGNMENTS:
+        notebook = config.release_notebook(assignment)
+        if not notebook.is_file():
+            raise FileNotFoundError(f"{notebook} is missing: run `make exercises` to generate the student copies")
+        members[f"exercises/{assignment}/{notebook.name}"] = notebook
+    return members
+
+
+def write_bundle(output: Path) -> Path:
+    """Write the bundle to `output` (a .zip), scan it for leaks, and return its path."""
+    output.parent.mkdir(parents=True, exist_ok=True)
+    staging = output.with_name(f"{output.stem}.staging.zip")
+    with zipfile.ZipFile(staging, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        for name, path in bundle_members().items():
+            info = zipfile.ZipInfo(f"policy-gradient-exercises/{name}", date_time=ZIP_DATE)
+            info.external_attr = 0o644 << 16
+            archive.writestr(info, path.read_bytes(), compress_type=zipfile.ZIP_DEFLATED)
+    found = leaks.scan_path(staging)
+    if found:
+        staging.unlink()
+        raise LeakError("the student bundle would leak:\n" + "\n".join(map(str, found)))
+    staging.replace(output)
+    return output
