@@ -1,5 +1,6 @@
 # Jupyter Book 1.x configuration. The book's root is the repository root; its pages
-# live in book/ and only the files named in _toc.yml are built.
+# live in book/ (chapters) and exercises/ (the student copies, shown unexecuted), and
+# only the files named in _toc.yml are built.
 title: Policy Gradient Methods
 author: The course staff
 copyright: "2026"
@@ -9,7 +10,6 @@ exclude_patterns:
   - .venv
   - _build
   - solutions
-  - exercises
   - autograder
   - tests
   - benchmarks
@@ -25,6 +25,27 @@ execute:
   execute_notebooks: cache
   timeout: 300
   allow_errors: false
+  # The exercise pages are the student copies: shown as they are, never run.
+  exclude_patterns:
+    - "exercises/*"
+
+# Point this one setting at your own copy of the repository: the repository button and
+# the Binder, Colab and JupyterHub launch buttons of every notebook page are built from it.
+repository:
+  url: https://github.com/example-course/policy-gradient-methods
+  branch: main
+
+launch_buttons:
+  notebook_interface: jupyterlab
+  binderhub_url: https://mybinder.org
+  colab_url: https://colab.research.google.com
+  # Your JupyterHub (students open the notebook there through nbgitpuller).
+  jupyterhub_url: https://jupyterhub.example.edu
+
+html:
+  use_repository_button: true
+  use_issues_button: false
+  use_edit_page_button: false
 
 parse:
   myst_enable_extensions:
