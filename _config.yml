@@ -62,6 +62,9 @@ sphinx:
   extra_extensions:
     - sphinx_exercise
     - sphinx_proof
+  local_extensions:
+    # MathJax served from the book itself, so math renders with no network.
+    local_mathjax: book/_ext
   config:
     bibtex_reference_style: author_year
     html_show_copyright: false

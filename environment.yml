@@ -29,6 +29,7 @@ dependencies:
       - cycler==0.12.1
       - debugpy==1.8.22
       - defusedxml==0.7.1
+      - django-static-mathjax==3.2.2.1
       - docutils==0.21.2
       - execnet==2.1.2
       - executing==2.3.0
