@@ -35,8 +35,9 @@ _build/.inputs-stamp: $(wildcard rlcourse/*.py book/*.py solutions/*/*.ipynb)
 	rm -rf _build/.jupyter_cache
 	mkdir -p _build && touch $@
 
-test: $(STAMP)  ## Run the whole test suite (it includes a book build)
-	$(BIN)/python -m pytest
+# Two processes, one per core; the tests that share _build (book, browser) stay in one.
+test: $(STAMP)  ## Run the whole test suite (it includes a book build and a browser test)
+	$(BIN)/python -m pytest -n 2 --dist loadgroup
 
 student-bundle: $(STAMP)  ## Zip what a student receives (exercises, rlcourse, requirements) into _build/student-bundle.zip
 	$(BIN)/python -m autograder bundle --output _build/student-bundle.zip

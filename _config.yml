@@ -43,6 +43,7 @@ launch_buttons:
   jupyterhub_url: https://jupyterhub.example.edu
 
 html:
+  favicon: book/favicon.png
   use_repository_button: true
   use_issues_button: false
   use_edit_page_button: false
@@ -65,6 +66,8 @@ sphinx:
   local_extensions:
     # MathJax served from the book itself, so math renders with no network.
     local_mathjax: book/_ext
+    # Two upstream quirks that print errors in every reader's browser console.
+    clean_console: book/_ext
   config:
     bibtex_reference_style: author_year
     html_show_copyright: false

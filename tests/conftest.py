@@ -19,7 +19,7 @@ from rlcourse import MDP, Step  # noqa: E402
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def repo_root() -> Path:
     """The repository root, for tests that read the project's files."""
     return REPO_ROOT

@@ -12,6 +12,8 @@ import pytest
 from autograder import leaks
 from rlcourse import FlakyTramMDP, value_iteration
 
+pytestmark = pytest.mark.xdist_group("book")  # shares _build with test_browser.py
+
 ANSI_COLOUR = re.compile(r"\x1b\[[0-9;]*m")
 
 
