@@ -27,7 +27,7 @@ execute:
   allow_errors: false
   # The exercise pages are the student copies: shown as they are, never run.
   exclude_patterns:
-    - "exercises/*"
+    - "exercises/*/*"
 
 # Point this one setting at your own copy of the repository: the repository button and
 # the Binder, Colab and JupyterHub launch buttons of every notebook page are built from it.

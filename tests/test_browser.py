@@ -161,8 +161,8 @@ def test_the_search_finds_reinforce(site, browser):
 
 
 def test_the_exercise_pages_show_the_stubs(site, browser, repo_root):
-    """Each exercise page in the book is the student copy: it shows the cells to fill in,
-    and is linked from the table of contents."""
+    """Each exercise page in the book is the student copy, shown unexecuted: it shows the
+    cells to fill in, no cell output, and is linked from the table of contents."""
     html, base = site
     exercises = [name for name in toc_pages(repo_root) if name.startswith("exercises/")]
     assert exercises, "the exercise notebooks are pages of the book"
@@ -170,5 +170,6 @@ def test_the_exercise_pages_show_the_stubs(site, browser, repo_root):
         page, errors = visit(browser, urljoin(base, f"{name}.html"))
         text = page.inner_text("article")
         assert "YOUR CODE HERE" in text and "NotImplementedError" in text, f"{name} does not show the stubs"
+        assert page.locator("article .cell_output").count() == 0, f"{name} was executed: it shows outputs"
         assert not errors, errors
         page.close()
