@@ -22,6 +22,7 @@ from . import config
 # A line must have at least this many characters, not counting spaces, to be distinctive.
 MIN_DISTINCTIVE_CHARS = 24
 REGIONS = (("### BEGIN SOLUTION", "### END SOLUTION"), ("### BEGIN HIDDEN TESTS", "### END HIDDEN TESTS"))
+MARKUP_SUFFIXES = {".html", ".htm"}
 TEXT_SUFFIXES = {".html", ".htm", ".txt", ".md", ".ipynb", ".py", ".js", ".json", ".csv", ".yml", ".yaml", ".toml"}
 
 
@@ -54,9 +55,10 @@ def distinctive(line: str) -> str | None:
     return text
 
 
-def notebook_regions(path: Path) -> list[Secret]:
-    """The distinctive lines inside the solution and hidden-test regions of a notebook."""
-    secrets = []
+def split_notebook(path: Path) -> tuple[list[Secret], list[str]]:
+    """The distinctive lines inside the solution and hidden-test regions of a notebook,
+    and every line outside them (the given code, the public tests, the text)."""
+    secrets, public = [], []
     notebook = nbformat.read(path, as_version=4)
     for number, cell in enumerate(notebook.cells, start=1):
         inside = None
@@ -64,6 +66,8 @@ def notebook_regions(path: Path) -> list[Secret]:
             stripped = line.strip()
             if inside is None:
                 inside = next((end for begin, end in REGIONS if stripped.startswith(begin)), None)
+                if inside is None:
+                    public.append(line)
                 continue
             if stripped.startswith(inside):
                 inside = None
@@ -71,7 +75,7 @@ def notebook_regions(path: Path) -> list[Secret]:
             text = distinctive(line)
             if text:
                 secrets.append(Secret(text, f"{path.parent.name} cell {number}"))
-    return secrets
+    return secrets, public
 
 
 def hidden_module_lines(path: Path) -> list[Secret]:
@@ -93,24 +97,31 @@ def hidden_module_lines(path: Path) -> list[Secret]:
 
 def secrets() -> list[Secret]:
     """Every secret line of the course: solution regions, hidden-test regions, hidden
-    modules; less the lines that also stand in rlcourse, the library students get
-    anyway (a generic line such as `utilities.append(utility)` can be in both)."""
-    found = [s for path in sorted(config.SOLUTIONS_DIR.glob("*/*.ipynb")) for s in notebook_regions(path)]
+    modules; less the lines that are public anyway because they also stand in rlcourse
+    or outside the regions of an instructor notebook (a generic line such as
+    `self.optimizer.zero_grad()` can be both given code and part of a solution)."""
+    found, public = [], [p.read_text() for p in sorted((config.REPO_ROOT / "rlcourse").glob("*.py"))]
+    for path in sorted(config.SOLUTIONS_DIR.glob("*/*.ipynb")):
+        regions, outside = split_notebook(path)
+        found += regions
+        public += outside
     found += [s for path in sorted((config.AUTOGRADER_DIR / "hidden").glob("*.py")) for s in hidden_module_lines(path)]
-    public = normalise("\n".join(p.read_text() for p in sorted((config.REPO_ROOT / "rlcourse").glob("*.py"))))
-    return [secret for secret in found if secret.line not in public]
+    public_text = normalise("\n".join(public))
+    return [secret for secret in found if secret.line not in public_text]
 
 
-def normalise(text: str) -> str:
-    """Text as a reader sees it: HTML tags and entities removed, JSON escapes undone,
-    white space folded, so a line is found however a page or notebook wraps it."""
+def normalise(text: str, *, markup: bool = False) -> str:
+    """Text as a reader sees it: JSON escapes undone, white space folded, and with
+    `markup` HTML tags and entities removed, so a line is found however a page or a
+    notebook wraps it. (Only HTML loses its tags: in code, `a < b > c` is not a tag.)"""
     text = text.replace("\\n", "\n").replace('\\"', '"')
-    text = html.unescape(re.sub(r"<[^>]+>", "", text))
+    if markup:
+        text = html.unescape(re.sub(r"<[^>]+>", "", text))
     return " ".join(text.split())
 
 
-def scan_text(text: str, artifact: str, known: list[Secret]) -> list[Leak]:
-    haystack = normalise(text)
+def scan_text(text: str, artifact: str, known: list[Secret], *, markup: bool = False) -> list[Leak]:
+    haystack = normalise(text, markup=markup)
     return [Leak(secret, artifact) for secret in known if secret.line in haystack]
 
 
@@ -125,7 +136,9 @@ def scan_path(path: Path, known: list[Secret] | None = None) -> list[Leak]:
         with zipfile.ZipFile(path) as archive:
             for name in archive.namelist():
                 if Path(name).suffix in TEXT_SUFFIXES:
-                    leaks += scan_text(archive.read(name).decode("utf-8", "replace"), f"{path.name}:{name}", known)
+                    leaks += scan_text(archive.read(name).decode("utf-8", "replace"), f"{path.name}:{name}", known,
+                                       markup=Path(name).suffix in MARKUP_SUFFIXES)
     elif path.suffix in TEXT_SUFFIXES:
-        leaks += scan_text(path.read_text(encoding="utf-8", errors="replace"), str(path), known)
+        leaks += scan_text(path.read_text(encoding="utf-8", errors="replace"), str(path), known,
+                           markup=path.suffix in MARKUP_SUFFIXES)
     return leaks
