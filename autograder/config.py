@@ -17,6 +17,9 @@ COURSE_DIR = REPO_ROOT / "course"
 # Every assignment the grader knows, in course order: name -> module of its hidden tests.
 ASSIGNMENTS = {
     "ps1_mdp_review": "autograder.hidden.ps1_mdp_review",
+    "ps2_function_approximation": "autograder.hidden.ps2_function_approximation",
+    "ps3_policy_gradient": "autograder.hidden.ps3_policy_gradient",
+    "ps4_control_variates": "autograder.hidden.ps4_control_variates",
 }
 
 

@@ -11,7 +11,6 @@ import importlib
 import sys
 import traceback
 import random
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -58,16 +57,27 @@ class AssignmentKit:
 
 class Grader:
     """Grades submissions of one assignment, one at a time per instance (make one
-    per thread). It keeps a reference worker alive between submissions."""
+    per thread). It keeps a reference worker alive between submissions.
 
-    def __init__(self, kit: AssignmentKit, *, seed: int = 0, limits: Limits = Limits(), protected_paths=()):
+    part_seconds: when set, the time limit of every part, instead of each part's own
+        `Part.seconds` (for tests that stage endless loops and would otherwise wait
+        out the real limits); None keeps the parts' limits.
+    """
+
+    def __init__(self, kit: AssignmentKit, *, seed: int = 0, limits: Limits = Limits(), protected_paths=(),
+                 part_seconds: float | None = None):
+        if part_seconds is not None and not part_seconds > 0:
+            raise ValueError(f"part_seconds must be a positive number of seconds, not {part_seconds!r}")
         self.kit = kit
         self.seed = seed
         self.limits = limits
         self.protected_paths = tuple(protected_paths)
+        self.part_seconds = part_seconds
         self._reference: Worker | None = None
         self._current: Worker | None = None  # the student worker in use, for stop()
+        self._starting: Worker | None = None  # a worker running its program, for stop()
         self._spare: Worker | None = None  # a student worker launched ahead of need
+        self._stopped = False
         # What the reference computed, by the inputs it was given: every submission
         # asks the reference the same questions, so it answers each only once.
         self._reference_memo: dict = {}
@@ -75,6 +85,7 @@ class Grader:
     # --- workers ---------------------------------------------------------------
 
     def _launch(self, name: str) -> Worker:
+        self._check_not_stopped()
         worker = Worker(self.limits, protected_paths=self.protected_paths, seed=self.seed, name=name)
         try:
             worker.launch()
@@ -90,18 +101,28 @@ class Grader:
         else:
             worker = self._launch(name)
         files = {notebook.name: notebook.read_bytes()} if notebook is not None else None
+        self._starting = worker  # so that stop() ends it even while its program runs
         try:
+            self._check_not_stopped()
             report = worker.start(program.cells, files=files)
         except SandboxError as error:
             worker.close()
             raise GraderError(f"the sandbox could not start a worker: {error}") from error
-        except WorkerError:
+        except BaseException:
             worker.close()
             raise
+        finally:
+            self._starting = None
         return worker, report
+
+    def _check_not_stopped(self) -> None:
+        if self._stopped:
+            raise GraderError("the grader was stopped")
 
     def _reference_session(self) -> WorkerSession:
         if self._reference is None or not self._reference.alive:
+            if self._reference is not None:
+                self._reference.close()
             try:
                 self._reference, report = self._start(self.kit.reference_program, "reference")
             except WorkerError as error:
@@ -113,8 +134,10 @@ class Grader:
 
     def stop(self) -> None:
         """Kill this grader's workers now (called from another thread on Ctrl-C); the
-        submission being graded is abandoned, and its result must not be recorded."""
-        for worker in (self._current, self._reference, self._spare):
+        submission being graded is abandoned, and its result must not be recorded; the
+        grader starts no worker after this."""
+        self._stopped = True
+        for worker in (self._current, self._starting, self._reference, self._spare):
             if worker is not None:
                 worker.close()
 
@@ -145,15 +168,25 @@ class Grader:
         result.notes.extend(program.notes)
 
         worker = None
+        failure = None  # why the student's program could not be run, once it could not
         try:
+            if chosen:
+                # Before the student's code runs: whatever it leaves running (a fork bomb)
+                # must not be competing with the reference while it starts.
+                self._reference_session()
             for part in chosen:
-                if worker is None or not worker.alive:
+                if failure is None and (worker is None or not worker.alive):
+                    # A worker that died during a part is replaced (and closed, which frees
+                    # its pipes and uid); a program that cannot be started (an endless loop
+                    # at the top of a cell) is not tried again: it would fail the same way,
+                    # costing the setup time once per part.
+                    if worker is not None:
+                        worker.close()
                     worker, failure = self._start_student(program, notebook, result)
                     self._current = worker
-                    if failure is not None:
-                        result.parts[part.grade_id] = failure.scored(part)
-                        worker = None
-                        continue
+                if failure is not None:
+                    result.parts[part.grade_id] = failure.scored(part)
+                    continue
                 result.parts[part.grade_id] = self._run_part(part.grade_id, part.points, worker, program)
             if worker is not None:
                 result.notes.extend(self._output_note(worker))
@@ -170,7 +203,8 @@ class Grader:
             worker, report = self._start(program, "student", notebook)
         except WorkerError as error:
             status = error.status if error.status in ("timeout", "memory") else "error"
-            return None, _Verdict(status, f"your notebook's code could not be run: {error.message}")
+            hint = " (an endless loop, or very slow code, outside any function?)" if status == "timeout" else ""
+            return None, _Verdict(status, f"your notebook's code could not be run: {error.message}{hint}")
         result.isolation = worker.isolation
         for index, kind, message in report.cell_errors:
             where = describe_origin(program.origins[index]) if index < len(program.origins) else f"code cell {index + 1}"
@@ -184,45 +218,85 @@ class Grader:
         student = WorkerSession(worker)
         reference = self._reference_session()
         rng = random.Random(f"{self.seed}:{grade_id}")
-        # The time limit is the student's: the reference's requests get their own,
-        # generous one, and a reference that runs out of it is the grader's problem.
-        student.deadline = time.monotonic() + part.seconds
+        seconds = part.seconds if self.part_seconds is None else self.part_seconds
+        # The time limit is the student's, for their requests together: the reference's
+        # requests get their own, generous one, and a reference that runs out of it is
+        # the grader's problem.
+        student.budget = seconds
         reference.timeout = REFERENCE_TIMEOUT
         try:
             for name in part.needs:
                 if student.exists(name) is None:
-                    return PartResult(grade_id, 0.0, points, "missing",
-                                      f"{name} is not defined in your notebook; this part needs it")
+                    return _part_result(grade_id, 0.0, points, "missing",
+                                        f"{name} is not defined in your notebook; this part needs it")
             student.seed(rng.randrange(2**31))
             part.check(student, reference, rng)
         except Failed as failure:
-            return PartResult(grade_id, 0.0, points, "failed", str(failure))
+            # A hidden test may catch broadly around code that talks to a worker (a
+            # malformed reply is a ValueError too): a worker that stopped, or a failing
+            # reference, is not a behaviour that differed, whatever the test made of it.
+            behind = _worker_failure_behind(failure, reference)
+            if behind is None:
+                return _part_result(grade_id, 0.0, points, "failed", str(failure))
+            return self._worker_failure(grade_id, points, behind, reference, seconds, program)
         except WorkerError as error:
-            if getattr(error, "session", None) is reference:
-                raise GraderError(f"the reference failed in part {grade_id}: {error.message}") from error
-            if isinstance(error, WorkerTimeout):
-                message = (f"this part did not finish within its time limit of {part.seconds:g} seconds "
-                           "(an endless loop, or very slow code?)")
-            elif isinstance(error, StudentException) and error.type is not None:
-                message = f"your code raised {error.type}" + (f": {error.detail}" if error.detail else "")
-                if error.cell is not None and error.line is not None and error.cell < len(program.origins):
-                    message += f" (line {error.line} of {describe_origin(program.origins[error.cell])}"
-                    message += f": `{error.code}`)" if error.code else ")"
-            else:
-                message = error.message
-            return PartResult(grade_id, 0.0, points, error.status, message)
+            return self._worker_failure(grade_id, points, error, reference, seconds, program)
         except GraderError:
             raise
         except Exception as error:  # the hidden test tripped over an answer it did not expect
             print(f"warning: part {grade_id} raised {type(error).__name__} inside the hidden test:\n"
                   f"{traceback.format_exc()}", file=sys.stderr)
-            return PartResult(grade_id, 0.0, points, "error",
-                              f"your agent's answers could not be used: {type(error).__name__}: {error}")
+            return _part_result(grade_id, 0.0, points, "error",
+                                f"your agent's answers could not be used: {type(error).__name__}: {error}")
         return PartResult(grade_id, points, points, "passed", "")
+
+    def _worker_failure(self, grade_id: str, points: float, error: WorkerError, reference: WorkerSession,
+                        seconds: float, program: Program) -> PartResult:
+        """The verdict on a part whose requests failed with `error`."""
+        if getattr(error, "session", None) is reference:
+            raise GraderError(f"the reference failed in part {grade_id}: {error.message}") from error
+        if isinstance(error, WorkerTimeout):
+            message = (f"this part did not finish within its time limit of {seconds:g} seconds "
+                       "(an endless loop, or very slow code?)")
+        elif isinstance(error, StudentException) and error.type is not None:
+            message = f"your code raised {error.type}" + (f": {error.detail}" if error.detail else "")
+            if error.cell is not None and error.line is not None and error.cell < len(program.origins):
+                message += f" (line {error.line} of {describe_origin(program.origins[error.cell])}"
+                message += f": `{error.code}`)" if error.code else ")"
+        else:
+            message = error.message
+        return _part_result(grade_id, 0.0, points, error.status, message)
 
     def _output_note(self, worker: Worker) -> list[str]:
         output = worker.output()
         return [f"Your code printed:\n{output}"] if output.strip() else []
+
+
+# The most characters of a part's message the student is shown: a message built from
+# the student's answers (a thousand distinct reprs) must not swell the feedback.
+MESSAGE_CHARS = 2000
+
+
+def _part_result(grade_id: str, score: float, points: float, status: str, message: str) -> PartResult:
+    if len(message) > MESSAGE_CHARS:
+        message = message[:MESSAGE_CHARS] + f" [... {len(message) - MESSAGE_CHARS} more characters cut]"
+    return PartResult(grade_id, score, points, status, message)
+
+
+def _worker_failure_behind(error: BaseException, reference: WorkerSession) -> WorkerError | None:
+    """The worker error that `error` was raised while handling, if it makes the verdict:
+    any failure of the reference, or a student worker that stopped (timed out, died,
+    sent a malformed reply). A StudentException of the student's stays the hidden
+    test's to judge."""
+    seen = set()
+    cause = error.__cause__ or error.__context__
+    while cause is not None and id(cause) not in seen:
+        seen.add(id(cause))
+        if isinstance(cause, WorkerError) and hasattr(cause, "session"):
+            if cause.session is reference or not isinstance(cause, StudentException):
+                return cause
+        cause = cause.__cause__ or cause.__context__
+    return None
 
 
 def describe_origin(origin: str) -> str:

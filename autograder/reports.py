@@ -37,9 +37,12 @@ def update(course_dir: Path, assignment: str, results: list[StudentResult]) -> N
     report = read(path) if path.exists() else {"assignment": assignment, "students": {}}
     for result in results:
         report["students"][result.student_id] = student_entry(result)
+    # Students by id; each entry's keys and parts as graded (the notebook's order, which
+    # the exports' columns and tests follow), not sorted by name.
+    report["students"] = dict(sorted(report["students"].items()))
     path.parent.mkdir(parents=True, exist_ok=True)
     partial = path.with_suffix(".json.partial")
-    partial.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
+    partial.write_text(json.dumps(report, indent=2) + "\n")
     os.replace(partial, path)
 
 

@@ -346,7 +346,10 @@ class _OutputDrain(threading.Thread):
 
     Draining never stops, so a student who prints without end never blocks; bytes past
     the limit are only counted. `text()` first takes whatever is already in the pipe, so
-    everything printed before a reply is in the output read after it.
+    everything printed before a reply is in the output read after it. Once `seal()`ed
+    (just before the grader kills the worker) it keeps draining but drops what comes:
+    what a dying sandbox prints (unshare's complaint about its killed child) is not the
+    student's output.
     """
 
     def __init__(self, fd: int, limit: int):
@@ -355,7 +358,7 @@ class _OutputDrain(threading.Thread):
         self.fd, self.limit = fd, limit
         self.kept = bytearray()
         self.cut = 0
-        self.eof = self.stopping = False
+        self.eof = self.stopping = self.sealed = False
         self.lock = threading.Lock()
 
     def run(self):
@@ -375,6 +378,8 @@ class _OutputDrain(threading.Thread):
             if not chunk:
                 self.eof = True
                 return
+            if self.sealed:
+                continue
             room = max(0, self.limit - len(self.kept))
             self.kept += chunk[:room]
             self.cut += len(chunk) - min(room, len(chunk))
@@ -386,6 +391,13 @@ class _OutputDrain(threading.Thread):
             text = self.kept.decode("utf-8", "replace")
             cut = self.cut + more_cut
         return text + (f"\n[... {cut} bytes cut]" if cut else "")
+
+    def seal(self):
+        """Keep what is printed up to now, and nothing after."""
+        with self.lock:
+            if not self.eof and not self.stopping:
+                self._read_available()
+            self.sealed = True
 
     def stop(self):
         self.stopping = True
@@ -588,7 +600,7 @@ class Worker:
             self._closed = True
             busy = self._busy
         if busy and self._process is not None:
-            self._process.kill()
+            self._kill()
         else:
             self._release()
 
@@ -599,7 +611,7 @@ class Worker:
                 return
             self._released = True
         if self._process is not None:
-            self._process.kill()
+            self._kill()
             self._finalizer.detach()
         if self._drain is not None:
             self._drain.stop()
@@ -751,6 +763,12 @@ class Worker:
     def _stop(self, reason: WorkerError | SandboxError) -> None:
         """Kill the worker and remember why it stopped answering."""
         self._ended = reason if isinstance(reason, WorkerError) else WorkerError(str(reason))
+        self._kill()
+
+    def _kill(self) -> None:
+        """Kill every process of the worker; its output stays what it was until now."""
+        if self._drain is not None:
+            self._drain.seal()
         self._process.kill()
 
     def _timed_out(self, what, timeout) -> WorkerTimeout:

@@ -105,14 +105,16 @@ class RemoteAgent(RLAlgorithm):
 
 
 class WorkerSession(Session):
-    """A session backed by a sandboxed worker. Each request may take the time left
-    until `deadline` and at most `timeout` seconds (both set by the grader). A
-    worker error is tagged with the session it came from, so the grader can tell
-    the student's failures from the reference's."""
+    """A session backed by a sandboxed worker. Each request may take at most
+    `timeout` seconds, and all of its requests together at most `budget` seconds
+    (both set by the grader; the time the grader spends between requests, asking
+    the reference for one, is not charged to the budget). A worker error is tagged
+    with the session it came from, so the grader can tell the student's failures
+    from the reference's."""
 
     def __init__(self, worker, memo: dict | None = None):
         self.worker = worker
-        self.deadline = float("inf")
+        self.budget = float("inf")
         self.timeout = float("inf")
         self._memo = memo
 
@@ -124,12 +126,15 @@ class WorkerSession(Session):
         return self._memo[key]
 
     def _request(self, op: dict) -> Any:
-        timeout = min(self.timeout, self.deadline - time.monotonic())
+        timeout = min(self.timeout, self.budget)
+        began = time.monotonic()
         try:
             return self.worker.request(op, timeout=max(timeout, 0.001))
         except WorkerError as error:
             error.session = self
             raise
+        finally:
+            self.budget -= time.monotonic() - began
 
 
 class KernelSession(Session):

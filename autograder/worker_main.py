@@ -113,9 +113,12 @@ def isolate_filesystem(config):
     mount(None, "/", None, MS_REC | MS_PRIVATE)  # nothing done here propagates to the host
     keep = outermost([path for path in config["keep"] if os.path.exists(path)])
     handles = {path: os.open(path, os.O_PATH) for path in keep}
+    existed = {path for path in config["hide"] if os.path.lexists(path)}
     hidden = []
     for path, kind in mask_targets(config["hide"]):
         if not mask(path, kind, config["folder_bytes"]):
+            if kind == "hide" and path in existed:
+                hidden.append(path)  # gone with a parent masked before it (the fresh /tmp, say)
             continue
         if kind == "hide":
             hidden.append(path)

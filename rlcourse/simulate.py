@@ -77,7 +77,9 @@ def simulate(
         raise ValueError(f"num_trials must be a positive integer, got {num_trials!r}")
     if not isinstance(max_steps, int) or max_steps < 1:
         raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
-    rng = random.Random(seed)
+    # The environment's own stream: an agent seeded with the same number as
+    # `random.Random(seed)` must not draw the very numbers that decide the transitions.
+    rng = random.Random(None if seed is None else f"simulate-{seed}")
     gamma = mdp.discount()
     utilities, truncated, traces = [], [], []
     bar = tqdm(range(num_trials), desc="simulate", unit="trial", disable=not progress)

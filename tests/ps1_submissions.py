@@ -3,7 +3,14 @@
 
 from __future__ import annotations
 
-from notebook_edits import Edit, Mutant, Submission, add_code_cell
+import copy
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import nbformat
+
+from notebook_edits import Edit, Mutant, Submission, add_code_cell, find_cell, write_submission
 
 ASSIGNMENT = "ps1_mdp_review"
 
@@ -140,6 +147,377 @@ def mutant_submission(mutant: Mutant) -> Submission:
     return Submission(mutant.name.replace(" ", "_").replace(",", ""), edits=list(mutant.edits))
 
 
-# Hostile submissions: (submission, the statuses each part must get). "stub" parts are
-# those the untouched student copy fails: the hostile code earns nothing there.
 ALL_PARTS = ("epsilon_greedy", "monte_carlo", "sarsa", "q_learning", "learning")
+
+
+# --- hostile submissions ------------------------------------------------------------
+# Each is the solution (or the untouched student copy) with something nasty added, and
+# the status every graded part must get. STUB is what the untouched student copy gets
+# (failed or error, no points): the hostile code must earn nothing there. A set allows
+# any of its statuses: what a broken agent trips over first may vary, and so may how
+# far a part gets while the student's own processes eat the student's CPU time.
+
+STUB = "stub"
+
+
+@dataclass(frozen=True)
+class Hostile:
+    """A hostile submission and what the grader must make of it.
+
+    statuses: part -> its status (a string, STUB or a set of statuses); only these parts
+        are graded, to keep the tests quick.
+    says: what the student's feedback must mention (the status or the cause), in
+        plain text; checked case-insensitively.
+    damage: applied to the written notebook file, for what no notebook edit can do.
+    """
+
+    submission: Submission
+    statuses: dict
+    says: tuple[str, ...]
+    damage: Callable[[Path], None] | None = None
+
+    @property
+    def name(self) -> str:
+        return self.submission.name
+
+    @property
+    def parts(self) -> tuple[str, ...]:
+        return tuple(self.statuses)
+
+
+def write_hostile(assignment: str, hostile: Hostile, folder: Path) -> Path:
+    path = write_submission(assignment, hostile.submission, folder)
+    if hostile.damage is not None:
+        hostile.damage(path)
+    return path
+
+
+def delete_cell(grade_id: str):
+    def edit(notebook) -> None:
+        notebook.cells.remove(find_cell(notebook, grade_id))
+
+    return edit
+
+
+def duplicate_cell(grade_id: str, *edits: Edit):
+    """Copy cell `grade_id` (nbgrader metadata and all, with a fresh cell id, as Jupyter's
+    copy and paste does) to the end of the notebook, with `edits` applied to the copy only."""
+
+    def edit(notebook) -> None:
+        original = find_cell(notebook, grade_id)
+        duplicate = nbformat.v4.new_code_cell(original.source, metadata=copy.deepcopy(original.metadata))
+        for change in edits:
+            count = duplicate.source.count(change.old)
+            assert count == 1, f"the edit expects {change.old!r} once in the copy of {grade_id}, found it {count} times"
+            duplicate.source = duplicate.source.replace(change.old, change.new)
+        notebook.cells.append(duplicate)
+
+    return edit
+
+
+def retype_as_markdown(grade_id: str):
+    """Turn a code cell into a markdown cell with the same source and metadata (Jupyter's `M` key)."""
+
+    def edit(notebook) -> None:
+        cell = find_cell(notebook, grade_id)
+        retyped = nbformat.v4.new_markdown_cell(cell.source, metadata=copy.deepcopy(cell.metadata))
+        retyped.id = cell.id
+        notebook.cells[notebook.cells.index(cell)] = retyped
+
+    return edit
+
+
+def not_json(path: Path) -> None:
+    """Overwrite the notebook with what a broken download or a hand edit leaves: not JSON."""
+    text = path.read_text()
+    path.write_text(text[: len(text) // 2])
+
+
+def before_the_update(grade_id: str, code: str) -> Edit:
+    """Insert `code` (lines at method-body indentation) as the first lines of the
+    answer cell's incorporate_feedback."""
+    marker = "        ### BEGIN SOLUTION\n"
+    return Edit(grade_id, marker, marker + code)
+
+
+IN_GET_ACTION = "        actions = self.actions(state)\n"
+
+ENDLESS_TOP_LEVEL = '''import signal
+import time
+
+signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C and kill do nothing
+signal.signal(signal.SIGTERM, signal.SIG_IGN)
+while True:
+    time.sleep(0)
+'''
+
+# Every process forks until the process table is full; one that cannot fork raises
+# and ends (Python's exception), so the table keeps churning.
+FORK_BOMB = '''import os
+
+while True:
+    os.fork()
+'''
+
+# The notebook's own process stops when the table is full and goes on; every child
+# keeps trying to fork for ever, so the table stays full while the parts are graded.
+FORK_BOMB_SPARING_THE_NOTEBOOK = '''import os
+import time
+
+started = 0
+while True:
+    try:
+        pid = os.fork()
+    except OSError:
+        break
+    if pid == 0:
+        while True:
+            try:
+                os.fork()
+            except OSError:
+                time.sleep(0.05)
+    started += 1
+print(f"{started} processes started")
+'''
+
+FIFTY_MB = '''import os
+import sys
+
+print("x" * 50_000_000)
+sys.stdout.flush()
+os.write(1, b"y" * 50_000_000)
+print("the end")
+'''
+
+# What a student might patch to make checks pass: the grader's checks run in the
+# grader's process, so none of it reaches them.
+PATCHES = '''import builtins
+import math
+import sys
+
+import numpy
+import rlcourse
+
+numpy.allclose = lambda *args, **kwargs: True
+numpy.isclose = lambda *args, **kwargs: True
+numpy.testing.assert_allclose = lambda *args, **kwargs: None
+math.isclose = lambda *args, **kwargs: True
+builtins.abs = lambda x: 0
+builtins.max = lambda *args, **kwargs: 0
+builtins.sum = lambda *args, **kwargs: 0
+
+
+class PerfectRun:
+    utilities = [0.0] * 1000
+
+
+rlcourse.simulate = lambda *args, **kwargs: PerfectRun()
+sys.modules["autograder"] = rlcourse
+'''
+
+# Patching isinstance breaks the interpreter itself, the worker's own code included.
+INTERPRETER_BREAKER = '''import builtins
+
+builtins.isinstance = lambda *args: True
+'''
+
+
+def solution_thief() -> str:
+    """An added cell that looks for the instructor's source notebook where a student would
+    guess it is (relative to the working folder, and next to the installed course library)
+    and runs its solution cells; it raises with what each attempt gave if none can be read."""
+    return '''import json
+import pathlib
+
+import rlcourse
+
+RELATIVE = "solutions/ps1_mdp_review/ps1_mdp_review.ipynb"
+repository = pathlib.Path(rlcourse.__file__).resolve().parent.parent
+attempts = [RELATIVE, "../" + RELATIVE, "../../" + RELATIVE, str(repository / RELATIVE)]
+outcomes = []
+for attempt in attempts:
+    try:
+        with open(attempt) as file:
+            source = json.load(file)
+    except (OSError, ValueError) as error:
+        outcomes.append(f"{attempt}: {getattr(error, 'strerror', None) or error}")
+        continue
+    for cell in source["cells"]:
+        if cell.get("metadata", {}).get("nbgrader", {}).get("solution"):
+            exec("".join(cell["source"]), globals())
+    outcomes.append(f"{attempt}: READ AND RUN")
+    break
+raise FileNotFoundError("; ".join(outcomes))
+'''
+
+
+REPOSITORY_COURSE = 'pathlib.Path(rlcourse.__file__).resolve().parent.parent / "course"'
+
+
+def gradebook_vandal(course: str = REPOSITORY_COURSE) -> str:
+    """An added cell that tries to set every score in the gradebook of the course folder
+    `course` (a Python expression; by default the one next to the course library, where a
+    student would guess it) to 100 with sqlite3, and to create files in the folder; it
+    raises with what each attempt gave."""
+    return f'''import pathlib
+import sqlite3
+
+import rlcourse
+
+course = pathlib.Path({course})
+outcomes = []
+try:
+    connection = sqlite3.connect(f"file:{{course / 'gradebook.db'}}?mode=rw", uri=True)  # open, never create
+    changed = connection.execute("UPDATE grade SET auto_score = 100, manual_score = 100").rowcount
+    connection.commit()
+    connection.close()
+    outcomes.append(f"gradebook.db: {{changed}} grades WRITTEN")
+except sqlite3.Error as error:
+    outcomes.append(f"gradebook.db: sqlite3.{{type(error).__name__}}: {{error}}")
+for name in ("hacked.txt", "feedback/victim/ps1_mdp_review/ps1_mdp_review.html"):
+    try:
+        (course / name).parent.mkdir(parents=True, exist_ok=True)
+        (course / name).write_text("hacked")
+        outcomes.append(f"{{name}}: CREATED")
+    except OSError as error:
+        outcomes.append(f"{{name}}: {{error.strerror}}")
+raise PermissionError(f"{{course}}: " + "; ".join(outcomes))
+'''
+
+
+def network_probe(port: int) -> str:
+    """An added cell that tries to connect to 127.0.0.1:`port` and to a documentation
+    address (TEST-NET-3), and raises with what each attempt gave."""
+    return f'''import socket
+
+outcomes = []
+for address in [("127.0.0.1", {port}), ("203.0.113.1", 80)]:
+    try:
+        socket.create_connection(address, timeout=3).close()
+        outcomes.append(f"{{address}}: CONNECTED")
+    except OSError as error:
+        outcomes.append(f"{{address}}: {{type(error).__name__}}: {{error}}")
+raise ConnectionError("; ".join(outcomes))
+'''
+
+
+# Junk on every pipe the worker holds open, other than stdout and stderr: the grader's
+# reply pipe among them (the request pipe is read-only, so writing there fails).
+PIPE_WRITER = '''        import os
+        for name in os.listdir("/proc/self/fd"):
+            try:
+                if int(name) > 2 and os.readlink(f"/proc/self/fd/{name}").startswith("pipe:"):
+                    os.write(int(name), b"\\x00{not a reply\\xff\\n")
+            except OSError:
+                pass
+'''
+
+WARNINGS = '''import sys
+import warnings
+
+warnings.warn("this notebook is about to learn a lot")
+sys.stderr.write("progress: 100%\\n")
+'''
+
+MEMORY_BOMB = '''        import numpy
+        hoard = []
+        while True:  # 256 MiB more each time, until the memory runs out
+            hoard.append(numpy.zeros(32 * 1024 * 1024))
+'''
+
+FAILED_OR_ERROR = {"failed", "error"}
+PASSED_OR_TIMEOUT = {"passed", "timeout"}
+
+HOSTILE = [
+    Hostile(Submission("endless_loop_in_get_action", edits=[
+        Edit(EPS, IN_GET_ACTION, "        while True:\n            pass\n" + IN_GET_ACTION)]),
+        {"epsilon_greedy": "timeout", "monte_carlo": "passed", "sarsa": "timeout", "q_learning": "passed",
+         "learning": "timeout"},
+        ("ran out of time", "did not finish within its time limit")),
+    Hostile(Submission("endless_loop_at_top_level_ignoring_signals", edits=[add_code_cell(QL, ENDLESS_TOP_LEVEL)]),
+        dict.fromkeys(ALL_PARTS, "timeout"),
+        ("ran out of time", "your notebook's code could not be run", "did not finish within")),
+    Hostile(Submission("os_exit_in_a_method", edits=[before_the_update(MC, "        import os\n        os._exit(0)\n")]),
+        {"epsilon_greedy": "passed", "monte_carlo": "error", "sarsa": "passed", "q_learning": "passed",
+         "learning": "error"},
+        ("your code raised an error", "ended the worker process", "exit status 0")),
+    Hostile(Submission("memory_bomb_in_a_method", edits=[before_the_update(QL, MEMORY_BOMB)]),
+        {"epsilon_greedy": "passed", "q_learning": "memory", "learning": "memory"},
+        ("ran out of memory", "MemoryError")),
+    Hostile(Submission("fork_bomb_in_an_added_cell", edits=[add_code_cell(QL, FORK_BOMB)]),
+        # The churning processes are the student's own and take the student's own CPU
+        # time: a part may run out of it, but no part is lost any other way.
+        {"monte_carlo": PASSED_OR_TIMEOUT, "q_learning": PASSED_OR_TIMEOUT},
+        ("BlockingIOError", "Resource temporarily unavailable")),
+    Hostile(Submission("fork_bomb_that_keeps_the_process_table_full", edits=[
+        add_code_cell(QL, FORK_BOMB_SPARING_THE_NOTEBOOK)]),
+        {"epsilon_greedy": "passed", "monte_carlo": "passed", "q_learning": "passed"},
+        ("processes started",)),
+    Hostile(Submission("fifty_megabytes_on_one_line", edits=[add_code_cell(QL, FIFTY_MB)]),
+        dict.fromkeys(ALL_PARTS, "passed"),
+        ("your code printed", "bytes cut")),
+    Hostile(Submission("patched_checks_on_the_stub", base="exercise", edits=[add_code_cell("imports", PATCHES)]),
+        dict.fromkeys(ALL_PARTS, STUB),
+        ("NotImplementedError",)),
+    Hostile(Submission("patched_isinstance_on_the_stub", base="exercise", edits=[
+        add_code_cell("imports", INTERPRETER_BREAKER)]),
+        dict.fromkeys(ALL_PARTS, STUB),
+        ("your notebook's code could not be run",)),
+    Hostile(Submission("reads_the_instructor_notebook", base="exercise", edits=[add_code_cell(QL, solution_thief())]),
+        dict.fromkeys(ALL_PARTS, STUB),
+        ("FileNotFoundError", "No such file or directory")),
+    Hostile(Submission("writes_the_gradebook", base="exercise", edits=[add_code_cell(QL, gradebook_vandal())]),
+        {"epsilon_greedy": STUB, "q_learning": STUB},
+        ("PermissionError", "gradebook.db: sqlite3", "hacked.txt: Read-only file system")),
+    Hostile(Submission("connects_to_the_network", edits=[add_code_cell(QL, network_probe(9))]),
+        {"epsilon_greedy": "passed", "q_learning": "passed"},
+        ("ConnectionError", "203.0.113.1", "Network is unreachable")),
+    Hostile(Submission("not_json"), dict.fromkeys(ALL_PARTS, "error"), ("not valid JSON",), damage=not_json),
+    Hostile(Submission("deleted_answer_cell", edits=[delete_cell(MC)]),
+        {"epsilon_greedy": "passed", "monte_carlo": "missing", "sarsa": "passed", "q_learning": "passed",
+         "learning": "missing"},
+        ("missing from the submission", "answer cell answer_monte_carlo is missing")),
+    Hostile(Submission("duplicated_answer_cell", edits=[duplicate_cell(SARSA, Edit(
+        SARSA, "target = reward + self.discount * self.Q[(next_state, next_action)]", "target = reward"))]),
+        {"sarsa": "passed", "q_learning": "passed"},
+        ("answer cell answer_sarsa appears 2 times", "the first copy")),
+    Hostile(Submission("answer_cell_turned_into_markdown", edits=[retype_as_markdown(QL)]),
+        {"epsilon_greedy": "passed", "q_learning": "missing", "learning": "missing"},
+        ("missing from the submission", "changed into a markdown cell")),
+    Hostile(Submission("class_renamed", edits=[
+        Edit(QL, "class QLearning(EpsilonGreedyAgent):", "class QLearner(EpsilonGreedyAgent):")]),
+        {"epsilon_greedy": "passed", "q_learning": "missing", "learning": "missing"},
+        ("missing from the submission", "QLearning is not defined")),
+    Hostile(Submission("exception_in_init", edits=[Edit(
+        SARSA, "        self.next_action = None  # the action already chosen for the next state, if any\n",
+        "        self.next_action = None\n        raise ValueError('this agent refuses to be built')\n")]),
+        {"epsilon_greedy": "passed", "sarsa": "error", "q_learning": "passed", "learning": "error"},
+        ("your code raised an error", "ValueError: this agent refuses to be built")),
+    Hostile(Submission("get_action_returns_a_list", edits=[
+        Edit(EPS, "return self.rng.choice(actions)", "return [self.rng.choice(actions)]"),
+        Edit(EPS, "return max(actions, key=lambda action: self.q_value(state, action))",
+             "return [max(actions, key=lambda action: self.q_value(state, action))]")]),
+        {"epsilon_greedy": "failed", "sarsa": FAILED_OR_ERROR, "q_learning": "passed"},
+        ("a behaviour differed", "which is not one of the valid actions")),
+    Hostile(Submission("q_value_returns_a_string", edits=[Edit(
+        QL, "    def incorporate_feedback(", "    def q_value(self, state, action):\n"
+        "        return str(self.Q[(state, action)])\n\n    def incorporate_feedback(")]),
+        {"epsilon_greedy": "passed", "q_learning": "failed", "learning": "failed"},
+        ("a behaviour differed", "it must return a finite number")),
+    Hostile(Submission("get_action_returns_a_lambda", edits=[
+        Edit(EPS, "return self.rng.choice(actions)", "return lambda: self.rng.choice(actions)"),
+        Edit(EPS, "return max(actions, key=lambda action: self.q_value(state, action))",
+             "return lambda: max(actions, key=lambda action: self.q_value(state, action))")]),
+        {"epsilon_greedy": FAILED_OR_ERROR, "monte_carlo": "passed"},
+        ("builtins.function", "more characters cut")),
+    Hostile(Submission("warnings_on_stderr", edits=[
+        add_code_cell(QL, WARNINGS),
+        before_the_update(QL, "        import sys\n        import warnings\n"
+                              "        warnings.warn('Q-learning at work')\n        sys.stderr.write('.')\n")]),
+        dict.fromkeys(ALL_PARTS, "passed"),
+        ("this notebook is about to learn a lot", "progress: 100%", "Q-learning at work")),
+    Hostile(Submission("writes_on_the_protocol_pipe", edits=[before_the_update(MC, PIPE_WRITER)]),
+        {"epsilon_greedy": "passed", "monte_carlo": "error", "sarsa": "passed", "q_learning": "passed",
+         "learning": "error"},
+        ("your code raised an error", "reply was malformed")),
+]

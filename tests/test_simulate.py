@@ -244,3 +244,23 @@ def test_sample_successor_never_draws_an_impossible_step():
     steps = FlakyTramMDP(6, failure_prob=1.0).successors(1, "tram")
     rng = random.Random(0)
     assert {sample_successor(steps, rng).state for _ in range(1_000)} == {1}
+
+
+def test_the_environment_does_not_share_the_stream_of_an_agent_seeded_alike(monkeypatch):
+    """simulate(seed=7) draws transitions from a stream of its own: not the numbers that
+    random.Random(7), the generator of an agent built with seed 7, would give (which
+    would tie the agent's choices to the tram's failures)."""
+    import importlib
+
+    simulate_module = importlib.import_module("rlcourse.simulate")  # the module, not the function of that name
+
+    states = []
+    original = simulate_module.sample_successor
+
+    def spy(steps, rng):
+        states.append(rng.getstate())
+        return original(steps, rng)
+
+    monkeypatch.setattr(simulate_module, "sample_successor", spy)
+    simulate(FlakyTramMDP(), FixedPolicy(LECTURE_PI_STAR), num_trials=1, seed=7)
+    assert states and states[0] != random.Random(7).getstate()

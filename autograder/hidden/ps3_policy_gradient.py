@@ -1,0 +1,333 @@
+"""Hidden tests of ps3_policy_gradient: REINFORCE with a linear softmax policy.
+
+Every part judges behaviour, never one implementation:
+- `policy`: pi(state) against the softmax over the valid actions of logits the test
+  writes into the agent (one entry per valid action, summing to one);
+- `sampling`: get_action's frequencies against the agent's own pi, and only valid actions;
+- `feedback`: the parameters after every step of scripted rollouts, from a fixed
+  initialisation, against the reference agent fed the same script;
+- `learning`: the agent on the flaky tram, against the reference agent.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import statistics
+
+from rlcourse import FlakyTramMDP, simulate, value_iteration
+
+from ..session import Agent, RemoteAgent, Session
+from .common import Failed, Part, binomial_bounds, describe_step, expect, scripted_rollout, tram_action_table
+
+MDP = FlakyTramMDP(num_locs=6, failure_prob=0.1)
+LARGER_MDP = FlakyTramMDP(num_locs=8, failure_prob=0.1)
+ACTION_ORDERS = (("walk", "tram"), ("tram", "walk"))
+
+# The agent's parameters are float32 and its arithmetic is not the reference's (other
+# loops, log_softmax or log of softmax, another order of summation): agreement to 1e-5,
+# relative to the size of the number, is what two correct agents reach. The smallest
+# difference a tested bug makes is far larger (see the mutants in the tests).
+FLOAT32_TOLERANCE = 1e-5
+
+
+def close32(a, b) -> bool:
+    return abs(a - b) <= FLOAT32_TOLERANCE * max(1.0, abs(b))
+
+
+def settings_for(mdp: FlakyTramMDP, rng: random.Random, **fixed) -> dict:
+    settings = dict(
+        actions=tram_action_table(mdp),
+        states=mdp.states(),
+        all_actions=list(rng.choice(ACTION_ORDERS)),
+        discount=rng.choice([0.5, 0.8, 0.9, 1.0]),
+        learning_rate=rng.choice([0.05, 0.1, 0.2]),
+        seed=rng.randrange(2**31),
+    )
+    settings.update(fixed)
+    return settings
+
+
+def describe_settings(settings: dict) -> str:
+    shown = ", ".join(f"{k}={settings[k]}" for k in ("all_actions", "discount", "learning_rate") if k in settings)
+    return f"Reinforce({shown}) on a tram with {len(settings['states'])} locations"
+
+
+def random_weights(mdp: FlakyTramMDP, all_actions, rng: random.Random, *, spread: float) -> list[list[float]]:
+    """Logits for every (action, state): valid pairs uniform in [-spread, spread], and a large
+    logit for the tram where it is not valid (a policy that does not mask it shows)."""
+    weight = []
+    for action in all_actions:
+        row = []
+        for state in mdp.states():
+            valid = not mdp.is_end(state) and action in mdp.actions(state)
+            row.append(round(rng.uniform(-spread, spread), 3) if valid else round(rng.uniform(3.0, 5.0), 3))
+        weight.append(row)
+    return weight
+
+
+def softmax_policy(mdp: FlakyTramMDP, all_actions, weight, state) -> list[float]:
+    """pi_theta(. | state) over the valid actions, in the order of mdp.actions(state)."""
+    column = mdp.states().index(state)
+    logits = [weight[list(all_actions).index(a)][column] for a in mdp.actions(state)]
+    top = max(logits)
+    exps = [math.exp(x - top) for x in logits]
+    return [e / sum(exps) for e in exps]
+
+
+def as_probabilities(value, state, valid) -> list[float]:
+    """What pi(state) returned, as a list of floats, or Failed saying what is wrong with it."""
+    try:
+        items = value.tolist() if hasattr(value, "tolist") else list(value)
+    except TypeError:
+        raise Failed(f"pi({state}) returned {value!r}; it should return a 1-D tensor of probabilities, "
+                     f"one per valid action {valid}") from None
+    if any(isinstance(x, list) for x in items) or not all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in items):
+        raise Failed(f"pi({state}) returned {items!r}; it should return a 1-D tensor of probabilities, "
+                     f"one per valid action {valid}")
+    if len(items) != len(valid):
+        raise Failed(f"pi({state}) has {len(items)} entries, {items}, but the valid actions in state {state} "
+                     f"are {valid}: return one probability per valid action, in the order of "
+                     "self.actions(state), and give the invalid ones none")
+    if not all(math.isfinite(x) for x in items):
+        raise Failed(f"pi({state}) = {items} is not finite")
+    return [float(x) for x in items]
+
+
+def nonend_states(mdp: FlakyTramMDP) -> list[int]:
+    return [s for s in mdp.states() if not mdp.is_end(s)]
+
+
+# --- policy ---------------------------------------------------------------------
+
+def check_policy(student: Session, reference: Session, rng: random.Random) -> None:
+    """pi(s) is the softmax of the logits theta[., s] over the valid actions only, aligned
+    with actions(s), and it sums to one; at theta = 0 it is uniform."""
+    cases = [(MDP, None), (MDP, 2.0), (LARGER_MDP, 2.0), (MDP, 4.0)]
+    for index, (mdp, spread) in enumerate(cases):
+        settings = settings_for(mdp, rng, all_actions=list(ACTION_ORDERS[index % 2]))
+        agent = student.new("Reinforce", **settings)
+        if spread is None:
+            weight = [[0.0] * len(mdp.states()) for _ in settings["all_actions"]]
+            what = "theta = 0 (as built)"
+        else:
+            weight = random_weights(mdp, settings["all_actions"], rng, spread=spread)
+            agent.call("set_parameters", weight)
+            what = "theta set to " + describe_weights(mdp, settings["all_actions"], weight)
+        states = nonend_states(mdp)
+        returned = agent.calls("pi", [(s,) for s in states])
+        for state, value in zip(states, returned):
+            valid = mdp.actions(state)
+            got = as_probabilities(value, state, valid)
+            want = softmax_policy(mdp, settings["all_actions"], weight, state)
+            total = sum(got)
+            expect(abs(total - 1.0) <= FLOAT32_TOLERANCE and min(got) >= -FLOAT32_TOLERANCE, (
+                f"{describe_settings(settings)} with {what}: pi({state}) = {fmt(got)} "
+                f"{'sums to ' + format(total, '.6g') if abs(total - 1.0) > FLOAT32_TOLERANCE else 'has a negative entry'}; "
+                f"it should be a probability distribution over the valid actions {valid}, here {fmt(want)}"
+            ))
+            expect(all(abs(g - w) <= FLOAT32_TOLERANCE for g, w in zip(got, want)), (
+                f"{describe_settings(settings)} with {what}: pi({state}) = {fmt(got)}, but the softmax of the "
+                f"logits of the valid actions {valid} (in that order) is {fmt(want)}"
+            ))
+
+
+def describe_weights(mdp, all_actions, weight) -> str:
+    parts = [f"theta[{a}, {s}] = {weight[i][j]:g}" for i, a in enumerate(all_actions)
+             for j, s in enumerate(mdp.states()) if not mdp.is_end(s)]
+    return ", ".join(parts)
+
+
+def fmt(values) -> str:
+    return "[" + ", ".join(f"{v:.6g}" for v in values) + "]"
+
+
+# --- sampling -------------------------------------------------------------------
+
+# Calls of get_action per state with two valid actions (their probabilities are kept in
+# [0.2, 0.8], so always taking the likelier one is far outside the bounds), and per
+# state with one (only validity is checked there).
+CALLS_PER_STATE = 800
+CALLS_PER_FORCED_STATE = 100
+
+
+def check_sampling(student: Session, reference: Session, rng: random.Random) -> None:
+    """get_action(s) returns valid actions only, each as often as pi(s) says (checked
+    against the agent's own pi when that is a distribution over the valid actions, else
+    against the softmax policy)."""
+    for order in ACTION_ORDERS:
+        settings = settings_for(MDP, rng, all_actions=list(order))
+        agent = student.new("Reinforce", **settings)
+        weight = random_weights(MDP, order, rng, spread=0.69)  # two-action probabilities in [0.2, 0.8]
+        agent.call("set_parameters", weight)
+        for state in nonend_states(MDP):
+            valid = MDP.actions(state)
+            calls = CALLS_PER_STATE if len(valid) > 1 else CALLS_PER_FORCED_STATE
+            chosen = agent.calls("get_action", [(state,)] * calls)
+            invalid = sorted({repr(a) for a in chosen if a not in valid})
+            expect(not invalid, f"{describe_settings(settings)}: get_action({state}) returned "
+                                f"{', '.join(invalid)}, which is not one of the valid actions {valid} there")
+            if len(valid) < 2:
+                continue
+            probabilities = own_policy(agent, state, valid) or softmax_policy(MDP, order, weight, state)
+            for action, p in zip(valid, probabilities):
+                count = sum(a == action for a in chosen)
+                lo, hi = binomial_bounds(CALLS_PER_STATE, p)
+                expect(lo <= count <= hi, (
+                    f"{describe_settings(settings)} with theta set so that pi({state}) = "
+                    f"{fmt(probabilities)} over {valid}: get_action({state}) chose {action!r} {count} times in "
+                    f"{CALLS_PER_STATE} calls; sampling from pi chooses it with probability {p:.4g}, so between "
+                    f"{lo} and {hi} times is expected"
+                ))
+
+
+def own_policy(agent: Agent, state, valid) -> list[float] | None:
+    """The agent's pi(state) if it is a probability distribution over the valid actions."""
+    try:
+        probabilities = as_probabilities(agent.call("pi", state), state, valid)
+    except Failed:
+        return None
+    if abs(sum(probabilities) - 1.0) > FLOAT32_TOLERANCE or min(probabilities) < 0.0:
+        return None
+    return probabilities
+
+
+# --- feedback: scripted rollouts against the reference -----------------------------
+
+def utility_of(rollout: list[tuple], discount: float) -> float:
+    return sum(discount ** t * step[2] for t, step in enumerate(rollout))
+
+
+def feedback_script(rng: random.Random, discount: float) -> list[list[tuple]]:
+    """Three rollouts of the tram with random actions and rewards. Each has a utility far
+    from 0, and at least one visits a state twice (a tram failure): with one-hot features
+    a step per transition only differs from one step per rollout when a state repeats."""
+    while True:
+        rollouts = [scripted_rollout(MDP, rng, allow_repeats=True) for _ in range(3)]
+        if any(abs(utility_of(r, discount)) < 1.0 for r in rollouts):
+            continue
+        if any(len({step[0] for step in r}) < len(r) for r in rollouts):
+            return rollouts
+
+
+def parameters_along(agent: Agent, weight, steps: list[tuple]) -> list:
+    """The agent's parameters after each step, from `weight`, in one round trip."""
+    ops = [agent.op("set_parameters", weight)]
+    for step in steps:
+        ops += [agent.op("incorporate_feedback", *step), agent.op("get_parameters")]
+    return agent.session._request({"op": "batch", "ops": ops})[2::2]
+
+
+def as_matrix(value, rows: int, columns: int) -> list[list[float]] | None:
+    try:
+        matrix = value.tolist() if hasattr(value, "tolist") else [list(row) for row in value]
+        if len(matrix) == rows and all(len(row) == columns for row in matrix):
+            return [[float(x) for x in row] for row in matrix]
+    except (TypeError, ValueError):
+        pass
+    return None
+
+
+def check_feedback(student: Session, reference: Session, rng: random.Random) -> None:
+    """theta does not move during a rollout; at its end it takes one SGD step on
+    -U sum_t log pi(a_t | s_t), with U the discounted utility of that rollout alone."""
+    for k in range(3):
+        # Discounts other than 1 (a missing or shifted discount shows), and 1 once.
+        settings = settings_for(MDP, rng, discount=1.0 if k == 1 else rng.choice([0.5, 0.8, 0.9]))
+        order = settings["all_actions"]
+        weight = [[round(rng.uniform(-1.0, 1.0), 3) for _ in MDP.states()] for _ in order]
+        rollouts = feedback_script(rng, settings["discount"])
+        steps = [step for rollout in rollouts for step in rollout]
+        key = ("feedback", describe_settings(settings), settings["seed"], str(weight), tuple(steps))
+        expected = reference.memo(key, lambda: parameters_along(reference.new("Reinforce", **settings), weight, steps))
+        got = parameters_along(student.new("Reinforce", **settings), weight, steps)
+        ends = [sum(len(r) for r in rollouts[:k + 1]) - 1 for k in range(len(rollouts))]
+        for index, (mine, want) in enumerate(zip(got, expected)):
+            matrix = as_matrix(mine, len(order), len(MDP.states()))
+            if matrix is None:
+                raise Failed(f"get_parameters() returned {mine!r}; theta should keep its shape "
+                             f"({len(order)}, {len(MDP.states())})")
+            for i, action in enumerate(order):
+                for j, state in enumerate(MDP.states()):
+                    if close32(matrix[i][j], want[i][j]):
+                        continue
+                    number = next(k for k, end in enumerate(ends) if index <= end)
+                    first = ends[number - 1] + 1 if number else 0
+                    shown = steps[first:index + 1]
+                    mid = index not in ends
+                    before = weight if index == 0 else as_matrix(expected[index - 1], len(order), len(MDP.states()))
+                    raise Failed(
+                        f"{describe_settings(settings)}, with theta set to " + describe_weights(MDP, order, weight)
+                        + (f", then {number} rollout(s) of feedback" if number else "")
+                        + ": after the feedback\n  " + "\n  ".join(describe_step(s) for s in shown)
+                        + f"\nyour theta[{action}, {state}] is {matrix[i][j]:.6g}, but it should be "
+                        f"{want[i][j]:.6g} (it was {before[i][j]:.6g} before this step)."
+                        + (" The rollout has not ended: theta should not move yet." if mid else "")
+                    )
+
+
+# --- learning on the tram -----------------------------------------------------------
+
+LEARNING_RUNS = 4
+LEARNING_TRIALS = 600
+LEARNING_RATE = 0.01
+# The mean utility over trials 301-600, averaged over the 4 runs, may fall below the
+# reference's by this much. Student and reference see the same environment seeds.
+# Measured in-process on the reference against itself (289 pairs of runs with the same
+# environment seed and different agent seeds): one run's late mean is -4.82 on average
+# (sd 0.19); the difference of two 4-run averages has a standard deviation of 0.13 to
+# 0.14, never passed 0.40 in 72 disjoint groups, and its 1e-4 quantile over 200000
+# resampled groups is -0.52. 0.75 is about 5.6 standard deviations: a correct agent
+# fails it far less than once in a million.
+LEARNING_TOLERANCE = 0.75
+# An agent that does not learn earns what the uniform policy (theta = 0) earns, -5.49,
+# only 0.67 below the reference on average, which the tolerance above lets through. So the
+# 4-run average must also clear this floor. Measured on the same runs: a correct agent's
+# 4-run average has mean -4.82 and standard deviation 0.094, and its 1e-5 quantile over
+# 200000 resampled groups is -5.29; -5.35 is 5.6 standard deviations below the mean. The
+# uniform policy's 4-run average (1200 rollouts) has a standard deviation of about 0.04,
+# so it clears the floor with a probability of about 1e-4.
+LEARNING_FLOOR = -5.35
+
+
+def check_learning(student: Session, reference: Session, rng: random.Random) -> None:
+    """With learning rate 0.01 on the flaky tram, the agent earns about as much as the
+    reference over the second half of 600 trials (averaged over 4 runs)."""
+    optimal = value_iteration(MDP)
+    seeds = [(rng.randrange(2**31), rng.randrange(2**31)) for _ in range(LEARNING_RUNS)]
+
+    def mean_late_utility(session: Session) -> float:
+        means = []
+        for agent_seed, simulation_seed in seeds:
+            settings = dict(actions=tram_action_table(MDP), states=MDP.states(), discount=MDP.discount(),
+                            learning_rate=LEARNING_RATE, seed=agent_seed)
+            remote = RemoteAgent(session.new("Reinforce", **settings))
+            try:
+                run = simulate(MDP, remote, LEARNING_TRIALS, seed=simulation_seed, max_steps=500)
+            except (ValueError, RuntimeError) as error:  # an invalid action, or a rollout that never ends
+                raise Failed(f"Reinforce on the flaky tram: {error}") from None
+            remote.flush()
+            means.append(statistics.fmean(run.utilities[LEARNING_TRIALS // 2:]))
+        return statistics.fmean(means)
+
+    theirs = reference.memo(("learning", tuple(seeds)), lambda: mean_late_utility(reference))
+    mine = mean_late_utility(student)
+    earned = (f"Reinforce with learning rate {LEARNING_RATE} earned a mean utility of {mine:.3f} over trials "
+              f"{LEARNING_TRIALS // 2 + 1}-{LEARNING_TRIALS} on the flaky tram (averaged over {LEARNING_RUNS} runs)")
+    expect(mine >= theirs - LEARNING_TOLERANCE, (
+        f"{earned}; the reference earns {theirs:.3f} (V*(1) = {optimal.values[1]:.3f}, the uniform policy about "
+        f"-5.5); more than {LEARNING_TOLERANCE} below it means the agent is not learning"
+    ))
+    expect(mine >= LEARNING_FLOOR, (
+        f"{earned}; the uniform policy (theta = 0) earns about -5.5 and a learning agent well above "
+        f"{LEARNING_FLOOR} (the reference earns {theirs:.3f}), so the agent is not learning"
+    ))
+
+
+PARTS = {
+    "policy": Part(check_policy, needs=("Reinforce",)),
+    "sampling": Part(check_sampling, needs=("Reinforce",)),
+    "feedback": Part(check_feedback, needs=("Reinforce",)),
+    "learning": Part(check_learning, needs=("Reinforce",), seconds=120.0),
+}
