@@ -55,6 +55,8 @@ LOG_TAIL_LINES = 30
 sys.path[:0] = [str(REPO_ROOT), str(REPO_ROOT / "tests")]
 sys.dont_write_bytecode = True
 
+from autograder.__main__ import positive_int  # noqa: E402  (the grader's own option check)
+
 
 class BenchmarkError(Exception):
     """Something the benchmark cannot go on without; the message says what to fix."""
@@ -385,15 +387,6 @@ def shorten(text: str, limit: int = 400) -> str:
 
 
 # --- main -----------------------------------------------------------------------------
-
-def positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected at least 1, got {value}")
-    return value
 
 
 def main(argv=None) -> int:
