@@ -99,10 +99,11 @@ def grade_all(kit, submissions, args, protected, db_url):
     written at once (gradebook, feedback, report), so an interrupt keeps them all."""
     local = threading.local()
     graders: list[Grader] = []
+    reference_memo: dict = {}  # shared: the reference answers each question once per run
 
     def grade_one(submission):
         if not hasattr(local, "grader"):
-            local.grader = Grader(kit, seed=args.seed, protected_paths=protected)
+            local.grader = Grader(kit, seed=args.seed, protected_paths=protected, reference_memo=reference_memo)
             graders.append(local.grader)
         return local.grader.grade(submission.student_id, submission.notebook)
 

@@ -62,10 +62,12 @@ class Grader:
     part_seconds: when set, the time limit of every part, instead of each part's own
         `Part.seconds` (for tests that stage endless loops and would otherwise wait
         out the real limits); None keeps the parts' limits.
+    reference_memo: where the reference's answers are remembered; graders on several
+        threads pass the same dict, so the reference answers each question once per run.
     """
 
     def __init__(self, kit: AssignmentKit, *, seed: int = 0, limits: Limits = Limits(), protected_paths=(),
-                 part_seconds: float | None = None):
+                 part_seconds: float | None = None, reference_memo: dict | None = None):
         if part_seconds is not None and not part_seconds > 0:
             raise ValueError(f"part_seconds must be a positive number of seconds, not {part_seconds!r}")
         self.kit = kit
@@ -80,7 +82,7 @@ class Grader:
         self._stopped = False
         # What the reference computed, by the inputs it was given: every submission
         # asks the reference the same questions, so it answers each only once.
-        self._reference_memo: dict = {}
+        self._reference_memo: dict = {} if reference_memo is None else reference_memo
 
     # --- workers ---------------------------------------------------------------
 
@@ -171,8 +173,10 @@ class Grader:
         failure = None  # why the student's program could not be run, once it could not
         try:
             if chosen:
-                # Before the student's code runs: whatever it leaves running (a fork bomb)
-                # must not be competing with the reference while it starts.
+                # The student's worker imports its libraries meanwhile (no student code
+                # runs at launch), but the reference is running before the student's code
+                # is: whatever that leaves running (a fork bomb) must not compete with it.
+                self._spare = self._spare or self._launch("student")
                 self._reference_session()
             for part in chosen:
                 if failure is None and (worker is None or not worker.alive):

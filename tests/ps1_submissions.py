@@ -468,7 +468,9 @@ HOSTILE = [
         ("FileNotFoundError", "No such file or directory")),
     Hostile(Submission("writes_the_gradebook", base="exercise", edits=[add_code_cell(QL, gradebook_vandal())]),
         {"epsilon_greedy": STUB, "q_learning": STUB},
-        ("PermissionError", "gradebook.db: sqlite3", "hacked.txt: Read-only file system")),
+        # The write is refused either way: "Read-only file system" where course/ is masked,
+        # "Permission denied" where the clone lies under the worker's fresh /tmp.
+        ("PermissionError", "gradebook.db: sqlite3", "hacked.txt: ")),
     Hostile(Submission("connects_to_the_network", edits=[add_code_cell(QL, network_probe(9))]),
         {"epsilon_greedy": "passed", "q_learning": "passed"},
         ("ConnectionError", "203.0.113.1", "Network is unreachable")),

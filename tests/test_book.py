@@ -1,5 +1,6 @@
 """The book builds the way `make book` builds it, shows its executed results, and a rebuild executes nothing."""
 
+import fcntl
 import re
 import shlex
 import subprocess
@@ -12,7 +13,7 @@ import pytest
 from autograder import leaks
 from rlcourse import FlakyTramMDP, value_iteration
 
-pytestmark = pytest.mark.xdist_group("book")  # shares _build with test_browser.py
+pytestmark = pytest.mark.xdist_group(name="book")  # shares _build with test_browser.py
 
 ANSI_COLOUR = re.compile(r"\x1b\[[0-9;]*m")
 
@@ -28,14 +29,20 @@ def build_book(repo_root, *extra_flags):
     """Run `jupyter-book build . <BOOK_FLAGS>` from the repository root with the jupyter-book installed next to
     this Python; return its exit code and its output (stdout and stderr together, colour codes removed)."""
     jupyter_book = Path(sys.executable).parent / "jupyter-book"
-    result = subprocess.run(
-        [str(jupyter_book), "build", ".", *book_flags(repo_root), *extra_flags],
-        cwd=repo_root,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        timeout=600,
-    )
+    lock_file = repo_root / "_build" / ".build.lock"
+    lock_file.parent.mkdir(exist_ok=True)
+    # One build at a time: two builds of the same _build (the book test and the browser
+    # test on two test processes) would read each other's half-written environment.
+    with open(lock_file, "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        result = subprocess.run(
+            [str(jupyter_book), "build", ".", *book_flags(repo_root), *extra_flags],
+            cwd=repo_root,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            timeout=600,
+        )
     return result.returncode, ANSI_COLOUR.sub("", result.stdout)
 
 

@@ -23,7 +23,7 @@ import yaml
 
 from test_book import build_book
 
-pytestmark = pytest.mark.xdist_group("book")  # shares _build with test_book.py: never at the same time
+pytestmark = pytest.mark.xdist_group(name="book")  # shares _build with test_book.py: never at the same time
 
 CHROMIUM_FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-sync",
                   "--disable-background-networking", "--disable-component-update"]
