@@ -15,14 +15,13 @@ import argparse
 import json
 import shutil
 import sys
-import threading
-from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from pathlib import Path
 
 from tqdm import tqdm
 
 from . import bundle, config, export, feedback, gradebook, reports
-from .grader import AssignmentKit, Grader, GraderError
+from .grader import AssignmentKit, GraderError
+from .pool import GradingPool
 from .results import report_json
 from .submissions import SubmissionPathError, open_submissions
 
@@ -50,7 +49,8 @@ def parser() -> argparse.ArgumentParser:
     grade.add_argument("paths", nargs="*", type=Path,
                        help="notebooks, folders or LMS zips, one student each; default: nbgrader's submitted/ folder")
     grade.add_argument("--student", help="grade only this student (or name the student of a single notebook)")
-    grade.add_argument("--workers", type=positive_int, default=1, help="submissions graded at once (default 1)")
+    grade.add_argument("--workers", type=positive_int, default=1, help="submissions graded at once, each by a process of its own on a CPU of its own "
+                       "(default 1)")
     grade.add_argument("--seed", type=int, default=0, help="seed of every random choice the hidden tests make")
     grade.add_argument("--json", type=Path, help="also write the scores to this JSON file")
     grade.add_argument("--course", type=Path, default=config.COURSE_DIR, help="nbgrader's course folder")
@@ -81,9 +81,13 @@ def grade(args) -> int:
         if not submissions:
             print(f"no submissions of {args.assignment} found", file=sys.stderr)
             return 0
-        gradebook.ensure_assignment(args.assignment, args.assignment, config.source_notebook(args.assignment), db_url)
         protected = sorted({s.notebook.parent for s in submissions} | {args.course.resolve()})
-        results, interrupted = grade_all(kit, submissions, args, protected, db_url)
+        # Before the progress bar (its monitor thread must not be forked); the grading
+        # processes start their workers while the gradebook is made ready.
+        with GradingPool(kit, min(args.workers, len(submissions)), seed=args.seed, protected_paths=protected) as pool:
+            gradebook.ensure_assignment(args.assignment, args.assignment, config.source_notebook(args.assignment),
+                                        db_url)
+            results, interrupted = grade_all(pool, kit, submissions, args, db_url)
     print_summary(results, kit)
     if args.json:
         args.json.write_text(json.dumps(report_json(args.assignment, results), indent=2) + "\n")
@@ -94,50 +98,25 @@ def grade(args) -> int:
     return 0
 
 
-def grade_all(kit, submissions, args, protected, db_url):
-    """Grade every submission on `args.workers` threads. Each finished student is
+def grade_all(pool, kit, submissions, args, db_url):
+    """Grade every submission on the pool's grading processes. Each finished student is
     written at once (gradebook, feedback, report), so an interrupt keeps them all."""
-    local = threading.local()
-    graders: list[Grader] = []
-    reference_memo: dict = {}  # shared: the reference answers each question once per run
-
-    def grade_one(submission):
-        if not hasattr(local, "grader"):
-            local.grader = Grader(kit, seed=args.seed, protected_paths=protected, reference_memo=reference_memo)
-            graders.append(local.grader)
-        return local.grader.grade(submission.student_id, submission.notebook)
-
     results = []
     bar = tqdm(total=len(submissions), desc=f"grading {kit.name}", unit="student")
-    pool = ThreadPoolExecutor(max_workers=args.workers)
-    pending = {pool.submit(grade_one, s): s for s in submissions}
     try:
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in done:
-                submission = pending.pop(future)
-                result = future.result()
-                gradebook.record(result, assignment=kit.name, notebook=kit.name,
-                                 source=config.source_notebook(kit.name), db_url=db_url)
-                feedback.write_feedback(result, kit.name, args.course)
-                keep_autograded_copy(submission, kit.name, args.course)
-                reports.update(args.course, kit.name, [result])
-                results.append(result)
-                bar.update()
-                bar.set_postfix(last=f"{result.student_id} {result.score:g}/{result.max_score:g}")
+        for submission, result in pool.grade(submissions):
+            gradebook.record(result, assignment=kit.name, notebook=kit.name,
+                             source=config.source_notebook(kit.name), db_url=db_url)
+            feedback.write_feedback(result, kit.name, args.course)
+            keep_autograded_copy(submission, kit.name, args.course)
+            reports.update(args.course, kit.name, [result])
+            results.append(result)
+            bar.update()
+            bar.set_postfix(last=f"{result.student_id} {result.score:g}/{result.max_score:g}")
     except KeyboardInterrupt:
-        for future in pending:
-            future.cancel()
-        for grader in graders:
-            grader.stop()
-        pool.shutdown(wait=True, cancel_futures=True)
-        bar.close()
         return results, True
     finally:
-        for grader in graders:
-            grader.close()
-    pool.shutdown()
-    bar.close()
+        bar.close()
     return results, False
 
 

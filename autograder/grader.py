@@ -8,6 +8,7 @@ the grader's process, from plain data the worker sends back.
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 import traceback
 import random
@@ -18,7 +19,7 @@ from . import config
 from .hidden.common import Failed, Part
 from .notebook import Assignment, Program, SubmissionError, build_program, load_assignment
 from .results import PartResult, StudentResult
-from .sandbox import Limits, SandboxError, StudentException, Worker, WorkerError, WorkerTimeout
+from .sandbox import Limits, SandboxError, StudentException, Worker, WorkerError, WorkerTimeout, on_cpus
 from .session import WorkerSession
 
 # Any single request to the reference must answer within this many seconds.
@@ -64,10 +65,14 @@ class Grader:
         out the real limits); None keeps the parts' limits.
     reference_memo: where the reference's answers are remembered; graders on several
         threads pass the same dict, so the reference answers each question once per run.
+    cpu: the CPU this grader's thread and its workers run on while it grades (None: any).
+        Each hidden test talks to its workers in thousands of round trips; on one CPU a
+        round trip costs microseconds, between two CPUs of a virtual machine far more.
+        Graders on several threads take one CPU each.
     """
 
     def __init__(self, kit: AssignmentKit, *, seed: int = 0, limits: Limits = Limits(), protected_paths=(),
-                 part_seconds: float | None = None, reference_memo: dict | None = None):
+                 part_seconds: float | None = None, reference_memo: dict | None = None, cpu: int | None = None):
         if part_seconds is not None and not part_seconds > 0:
             raise ValueError(f"part_seconds must be a positive number of seconds, not {part_seconds!r}")
         self.kit = kit
@@ -75,6 +80,8 @@ class Grader:
         self.limits = limits
         self.protected_paths = tuple(protected_paths)
         self.part_seconds = part_seconds
+        self.cpu = cpu
+        self._anywhere = os.sched_getaffinity(0)  # where a worker imports its libraries
         self._reference: Worker | None = None
         self._current: Worker | None = None  # the student worker in use, for stop()
         self._starting: Worker | None = None  # a worker running its program, for stop()
@@ -88,9 +95,12 @@ class Grader:
 
     def _launch(self, name: str) -> Worker:
         self._check_not_stopped()
-        worker = Worker(self.limits, protected_paths=self.protected_paths, seed=self.seed, name=name)
+        worker = Worker(self.limits, protected_paths=self.protected_paths, seed=self.seed, name=name, cpu=self.cpu)
         try:
-            worker.launch()
+            # The new process imports its libraries on any CPU (on this grader's own it
+            # would hold up the student being graded), then moves to `cpu` itself.
+            with on_cpus(self._anywhere):
+                worker.launch()
         except SandboxError as error:
             raise GraderError(f"the sandbox could not start a worker: {error}") from error
         return worker
@@ -134,6 +144,13 @@ class Grader:
                                   f"{report.cell_errors}")
         return WorkerSession(self._reference, memo=self._reference_memo)
 
+    def warm_up(self) -> None:
+        """Start the reference and a spare student worker now, before the first submission
+        arrives (a grading process does this while the others are still starting)."""
+        with on_cpus(None if self.cpu is None else {self.cpu}):
+            self._spare = self._spare or self._launch("student")
+            self._reference_session()
+
     def stop(self) -> None:
         """Kill this grader's workers now (called from another thread on Ctrl-C); the
         submission being graded is abandoned, and its result must not be recorded; the
@@ -157,6 +174,10 @@ class Grader:
 
         parts: grade only these grade_ids (all parts when None).
         """
+        with on_cpus(None if self.cpu is None else {self.cpu}):
+            return self._grade(student_id, notebook, parts)
+
+    def _grade(self, student_id: str, notebook: Path, parts) -> StudentResult:
         chosen = [p for p in self.kit.assignment.parts if parts is None or p.grade_id in parts]
         result = StudentResult(student_id)
         try:

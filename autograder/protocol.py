@@ -44,6 +44,9 @@ MAX_DEPTH = 100
 REPR_CHARS = 200
 """How much of an opaque value's repr is kept."""
 
+MAX_INT_BITS = 14_000
+"""Larger ints travel as opaque values: about the 4300 digits that int() and str() accept."""
+
 # Element kinds of numpy dtypes that travel as arrays: bool, signed and unsigned
 # integers, floats, complex numbers, unicode strings and Python objects.
 ARRAY_KINDS = "biufcUO"
@@ -115,8 +118,21 @@ def encode(value, depth=0):
     """`value` as a JSON-ready structure (see the module docstring for the rules)."""
     if depth > MAX_DEPTH:
         raise ProtocolError(f"the value is nested deeper than {MAX_DEPTH} levels (is it recursive?)")
-    if value is None or value is True or value is False:  # bool has no subclasses
+    # The exact built-in types first: they make up nearly every message, and checking
+    # them by identity spares the isinstance tests below (torch's is slow).
+    kind = type(value)
+    if kind is str or kind is bool or value is None:  # bool has no subclasses
         return value
+    if kind is float:
+        return _encode_float(value)
+    if kind is int and value.bit_length() <= MAX_INT_BITS:
+        return value
+    if kind is list:
+        return [encode(item, depth + 1) for item in value]
+    if kind is dict:
+        return _encode_dict(value, depth)
+    if kind is tuple:
+        return {"$tuple": [encode(item, depth + 1) for item in value]}
     numpy = sys.modules.get("numpy")
     torch = sys.modules.get("torch")
     # numpy first: numpy.float64 is a float and numpy.str_ a str, but both should keep their dtype.
@@ -125,7 +141,7 @@ def encode(value, depth=0):
     if torch is not None and isinstance(value, torch.Tensor):
         return _encode_tensor(numpy, torch, value, depth)
     if isinstance(value, int):
-        if value.bit_length() > 14_000:  # about the 4300 digits int() and str() accept
+        if value.bit_length() > MAX_INT_BITS:
             return _opaque(value)
         return int(value)
     if isinstance(value, float):

@@ -3,15 +3,18 @@
 A `Worker` is a fresh process that runs a submission's code cells and then answers the
 grader's requests ("build class X", "call method m", ...) with plain data (protocol.py).
 Its own code is worker_main.py, run as a standalone script, because the sandbox hides
-the autograder folder from the student.
+the autograder folder from the student. Workers are forked by a *zygote*, one process per
+grader process that has imported numpy, torch and matplotlib once (see worker_main.py),
+so a new worker costs milliseconds rather than seconds of imports.
 
-As root, the worker runs under `unshare --mount --net --pid --ipc --fork --kill-child
---mount-proc`: a private view of the file system where the protected folders are empty
-and everything but its fresh /tmp is read-only, no network, and a pid namespace, so
-killing its first process kills every process the student started. It then drops to an
-unprivileged uid of its own (so RLIMIT_NPROC counts only its processes) with resource
-limits on memory, CPU time, file size, processes and open files. Without root, or where
-unshare fails, it falls back to a plain subprocess with the limits only, and says so.
+As root, the worker gets new mount, network, IPC and pid namespaces (as `unshare --mount
+--net --pid --ipc --fork --kill-child --mount-proc` would give): a private view of the
+file system where the protected folders are empty and everything but its fresh /tmp is
+read-only, no network, and a pid namespace, so killing its first process kills every
+process the student started. It then drops to an unprivileged uid of its own (so
+RLIMIT_NPROC counts only its processes) with resource limits on memory, CPU time, file
+size, processes and open files. Without root, or where namespaces fail, it falls back to
+a plain process with the limits only, and says so.
 
     with Worker() as worker:
         report = worker.start(cells)               # runs the cells; lists their errors
@@ -24,6 +27,7 @@ A Worker is used from one thread at a time; only close() may come from another o
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import dataclasses
 import functools
@@ -36,6 +40,7 @@ import select
 import shutil
 import signal
 import site
+import socket
 import subprocess
 import sys
 import sysconfig
@@ -54,13 +59,14 @@ KiB, MiB, GiB = 1024, 1024**2, 1024**3
 
 WORKER_SCRIPT = Path(__file__).with_name("worker_main.py")
 PROTOCOL_SCRIPT = Path(__file__).with_name("protocol.py")
-UNSHARE_FLAGS = ("--mount", "--net", "--pid", "--ipc", "--fork", "--kill-child", "--mount-proc")
-PRELOAD = ("numpy", "torch", "rlcourse")
+PRELOAD = ("numpy", "torch", "matplotlib.pyplot", "rlcourse")
 UID_RANGE = range(61000, 62000)
 SAFE_PATH = "/usr/local/bin:/usr/bin:/bin"
-UNSHARE_PATH = SAFE_PATH + ":/usr/sbin:/sbin"
 FILE_CHUNK_BYTES = 2 * MiB  # base64 makes it 2.7 MB: well under protocol.MAX_MESSAGE_BYTES
 WORKER_CRASHED = 70  # worker_main.py's exit status when its own code fails (EX_SOFTWARE)
+# Nothing of the grader's environment reaches a worker; the numeric libraries get one thread.
+CLEAN_ENVIRONMENT = {"PATH": SAFE_PATH, "LANG": "C.UTF-8", "LC_ALL": "C.UTF-8", "OMP_NUM_THREADS": "1",
+                     "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -209,21 +215,24 @@ def _resolve(paths) -> list[str]:
     return resolved
 
 
+# What the zygote's fork does (worker_main.enter_namespaces), tried once in a throwaway process.
+NAMESPACE_PROBE = """
+import ctypes, os, sys
+flags = 0x00020000 | 0x08000000 | 0x20000000 | 0x40000000  # CLONE_NEWNS, NEWIPC, NEWPID, NEWNET
+libc = ctypes.CDLL(None, use_errno=True)
+if libc.unshare(flags) != 0:
+    sys.exit(f"unshare: {os.strerror(ctypes.get_errno())}")
+"""
+
+
 @functools.cache
 def namespace_problem() -> str | None:
     """Why the worker cannot have namespaces here, or None when it can (checked once per process)."""
     if os.geteuid() != 0:
         return "the grader is not running as root"
-    unshare = shutil.which("unshare", path=UNSHARE_PATH)
-    if unshare is None:
-        return "unshare (util-linux) is not installed"
-    usage = subprocess.run([unshare, "--help"], capture_output=True, text=True).stdout
-    lacking = [flag for flag in UNSHARE_FLAGS if flag not in usage]
-    if lacking:
-        return f"this unshare lacks {', '.join(lacking)}"
-    probe = subprocess.run([unshare, *UNSHARE_FLAGS, "true"], capture_output=True, text=True, timeout=30)
+    probe = subprocess.run([sys.executable, "-I", "-c", NAMESPACE_PROBE], capture_output=True, text=True, timeout=30)
     if probe.returncode != 0:
-        return f"unshare failed: {probe.stderr.strip()[:200]}"
+        return f"new namespaces are refused here ({probe.stderr.strip()[-200:]})"
     return None
 
 
@@ -288,20 +297,21 @@ class _Process:
         self.lock = threading.Lock()  # close() may kill from another thread
 
     def find_init(self) -> None:
-        """Open a pidfd on unshare's child, the init of the worker's pid namespace."""
+        """Open a pidfd on the init of the worker's pid namespace (the only child of the
+        process the zygote forked, which waits outside the namespace)."""
         pid = self.popen.pid
         try:
             with open(f"/proc/{pid}/task/{pid}/children") as children:
                 child = int(children.read().split()[0])
             self.init_pidfd = os.pidfd_open(child)
         except (OSError, IndexError, ValueError):
-            self.init_pidfd = None  # kill() then signals unshare, whose --kill-child does the rest
+            self.init_pidfd = None  # kill() then signals the outside process; its death kills init
 
     def kill(self) -> None:
         """SIGKILL everything and wait until it is gone.
 
         With namespaces the init is killed first: the kernel then kills every process in
-        its pid namespace, and unshare exits only once init is reaped, so when `wait`
+        its pid namespace, and the outside process exits only once init is reaped, so when `wait`
         returns no process of the worker is left.
         """
         with self.lock:
@@ -341,6 +351,110 @@ class _Process:
             time.sleep(0.01)
 
 
+class _Spawned:
+    """A process the zygote forked, watched and killed through a pidfd: the part of
+    subprocess.Popen that `_Process` and `Worker` use. It is the zygote's child, not the
+    grader's, so its exit status is not known here (its init reports on the status pipe)."""
+
+    def __init__(self, pid: int, pidfd: int):
+        self.pid = pid
+        self.returncode: int | None = None
+        self._pidfd = pidfd
+        self._finalizer = weakref.finalize(self, os.close, pidfd)
+
+    def poll(self) -> int | None:
+        if self.returncode is None and select.select([self._pidfd], [], [], 0)[0]:
+            self.returncode = 0
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        if self.returncode is None:
+            if not select.select([self._pidfd], [], [], timeout)[0]:
+                raise subprocess.TimeoutExpired(f"worker {self.pid}", timeout)
+            self.returncode = 0
+        return self.returncode
+
+    def kill(self) -> None:
+        if self.poll() is None:
+            try:
+                signal.pidfd_send_signal(self._pidfd, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
+class _Zygote:
+    """The process that forks every worker of this grader process (worker_main.py's
+    `serve_zygote`): it has imported the libraries in `preload` once, so a new worker
+    costs a fork instead of seconds of imports. It runs only the worker script's own
+    code, never a student's, and ends when this process closes its socket (or exits)."""
+
+    def __init__(self, preload: tuple[str, ...]):
+        ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        self.home = tempfile.mkdtemp(prefix="sandbox-zygote-")  # matplotlib's settings and font cache
+        settings = {"fd": theirs.fileno(), "preload": list(preload)}
+        try:
+            self.popen = subprocess.Popen(
+                [sys.executable, "-I", "-B", "-c", WORKER_SCRIPT.read_text(), "--zygote", json.dumps(settings)],
+                stdin=subprocess.DEVNULL, pass_fds=[theirs.fileno()], cwd="/", start_new_session=True,
+                env={**CLEAN_ENVIRONMENT, "HOME": self.home, "TMPDIR": self.home})
+        finally:
+            theirs.close()
+        self.socket = ours
+        self.owner = os.getpid()  # a forked grader process must start its own
+        self.lock = threading.Lock()
+
+    @property
+    def usable(self) -> bool:
+        return self.owner == os.getpid() and self.popen.poll() is None
+
+    def spawn(self, config: dict, environment: dict, fds: dict[str, int]) -> _Spawned:
+        """Fork a worker that runs worker_main.run(config) with `fds` as its pipes."""
+        message = json.dumps({"config": config, "environment": environment}).encode()
+        with self.lock:
+            try:
+                socket.send_fds(self.socket, [message], [fds[name] for name in ("requests", "replies", "status",
+                                                                                  "output")])
+                answer, pidfds, _, _ = socket.recv_fds(self.socket, 4096, 1)
+            except OSError as error:
+                raise SandboxError(f"the worker factory (zygote) did not answer: {error}") from None
+        if not answer or len(pidfds) != 1:
+            for fd in pidfds:
+                os.close(fd)
+            raise SandboxError("the worker factory (zygote) ended; see the messages above")
+        return _Spawned(json.loads(answer)["pid"], pidfds[0])
+
+    def close(self) -> None:
+        self.socket.close()
+        try:
+            self.popen.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.popen.kill()
+            self.popen.wait()
+        shutil.rmtree(self.home, ignore_errors=True)
+
+
+_zygotes: dict[tuple[str, ...], _Zygote] = {}
+_zygotes_lock = threading.Lock()
+
+
+def _zygote(preload: tuple[str, ...]) -> _Zygote:
+    """This process's zygote for `preload`, started on first use (and again if it ended)."""
+    with _zygotes_lock:
+        zygote = _zygotes.get(preload)
+        if zygote is None or not zygote.usable:
+            if zygote is not None and zygote.owner == os.getpid():
+                zygote.close()
+            zygote = _zygotes[preload] = _Zygote(preload)
+        return zygote
+
+
+@atexit.register
+def _close_zygotes() -> None:
+    for zygote in _zygotes.values():
+        if zygote.owner == os.getpid():
+            zygote.close()
+
+
 class _OutputDrain(threading.Thread):
     """Reads the worker's stdout+stderr pipe all the time, keeping the first `limit` bytes.
 
@@ -348,7 +462,7 @@ class _OutputDrain(threading.Thread):
     the limit are only counted. `text()` first takes whatever is already in the pipe, so
     everything printed before a reply is in the output read after it. Once `seal()`ed
     (just before the grader kills the worker) it keeps draining but drops what comes:
-    what a dying sandbox prints (unshare's complaint about its killed child) is not the
+    what a dying sandbox prints (a traceback of its killed init, say) is not the
     student's output.
     """
 
@@ -404,6 +518,25 @@ class _OutputDrain(threading.Thread):
         self.join(timeout=2)
 
 
+@contextlib.contextmanager
+def on_cpus(cpus):
+    """Run the calling thread on the CPUs `cpus` inside the block, then where it ran
+    before. With None, or CPUs this process may not use, nothing changes. Affinity is
+    per thread (other threads keep theirs), and a process started inside inherits it."""
+    before, moved = os.sched_getaffinity(0), False
+    if cpus:
+        try:
+            os.sched_setaffinity(0, cpus)
+            moved = True
+        except OSError:  # none of them is in this process's cpuset
+            pass
+    try:
+        yield
+    finally:
+        if moved:
+            os.sched_setaffinity(0, before)
+
+
 # ---------------------------------------------------------------- the worker
 
 
@@ -416,10 +549,13 @@ class Worker:
     seed: random, numpy and torch are seeded with it before the first cell runs.
     name: the worker's name ("student", "reference"): its working folder and its messages.
     preload: modules imported before the student's code, so their import time is not the student's.
+    cpu: the CPU the worker runs on once its libraries are imported (None: any). A request
+        and its reply are two wake-ups; on one CPU each costs a few microseconds, across
+        two CPUs of a virtual machine tens of them, so a grader keeps a worker on its own CPU.
     """
 
     def __init__(self, limits: Limits = Limits(), *, protected_paths=(), seed: int = 0, name: str = "student",
-                 preload=PRELOAD):
+                 preload=PRELOAD, cpu: int | None = None):
         if not re.fullmatch(r"[A-Za-z0-9_-]+", name):
             raise ValueError(f"a worker name is letters, digits, - and _ only, not {name!r}")
         self.limits = limits
@@ -427,6 +563,7 @@ class Worker:
         self.seed = seed
         self.name = name
         self.preload = tuple(preload)
+        self.cpu = cpu
         self.isolation = "not started"
         self.uid: int | None = None
         self.start_seconds: float | None = None
@@ -462,13 +599,12 @@ class Worker:
             self._warn_fallback()
         workdir = f"/tmp/{self.name}" if self._namespace_problem is None else self._make_fallback_folder()
         ours, theirs = _pipes()
+        output, theirs["output"] = os.pipe()
         self._started_at = time.monotonic()
         try:
-            popen = subprocess.Popen(self._command(workdir, theirs), stdin=subprocess.DEVNULL,
-                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, pass_fds=theirs.values(),
-                                     env=self._environment(workdir), cwd="/", start_new_session=True)
+            popen = _zygote(self.preload).spawn(self._config(workdir), self._environment(workdir), theirs)
         except BaseException:
-            for fd in ours.values():
+            for fd in [*ours.values(), output]:
                 os.close(fd)
             raise
         finally:
@@ -478,7 +614,7 @@ class Worker:
         self._finalizer = weakref.finalize(self, self._process.kill)
         self._fds = ours
         os.set_blocking(ours["requests"], False)
-        self._drain = _OutputDrain(popen.stdout.fileno(), self.limits.output_bytes)
+        self._drain = _OutputDrain(output, self.limits.output_bytes)
         self._drain.start()
 
     def _warn_fallback(self) -> None:
@@ -490,9 +626,9 @@ class Worker:
         warnings.warn(f"the {self.name} worker runs WITHOUT namespaces ({self._namespace_problem}): "
                       "resource limits only, the protected folders are not hidden", SandboxWarning, stacklevel=3)
 
-    def _command(self, workdir, fds) -> list[str]:
-        """`[unshare ...] python -I -B -c <worker_main.py> <config>`; both sources are read here, outside."""
-        config = {
+    def _config(self, workdir) -> dict:
+        """What worker_main.py's `run` needs to know; the sources are read here, outside."""
+        return {
             "protocol_source": PROTOCOL_SCRIPT.read_text(),
             "isolate": self._namespace_problem is None,
             "uid": self.uid, "gid": self.uid,
@@ -504,18 +640,12 @@ class Worker:
                        ("memory_bytes", "cpu_seconds", "file_bytes", "processes", "open_files", "output_bytes")},
             "preload": list(self.preload),
             "seed": self.seed,
-            "fds": fds,
+            "cpu": self.cpu,
         }
-        command = [sys.executable, "-I", "-B", "-c", WORKER_SCRIPT.read_text(), json.dumps(config)]
-        if self._namespace_problem is None:
-            command = [shutil.which("unshare", path=UNSHARE_PATH), *UNSHARE_FLAGS, *command]
-        return command
 
     def _environment(self, workdir) -> dict[str, str]:
         """A clean environment: nothing of the grader's, one thread for the numeric libraries."""
-        return {"PATH": SAFE_PATH, "LANG": "C.UTF-8", "LC_ALL": "C.UTF-8", "HOME": workdir,
-                "TMPDIR": "/tmp" if self._namespace_problem is None else workdir,
-                "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+        return {**CLEAN_ENVIRONMENT, "HOME": workdir, "TMPDIR": "/tmp" if self._namespace_problem is None else workdir}
 
     def _make_fallback_folder(self) -> str:
         self._fallback_folder = tempfile.mkdtemp(prefix=f"sandbox-{self.name}-")
@@ -615,7 +745,7 @@ class Worker:
             self._finalizer.detach()
         if self._drain is not None:
             self._drain.stop()
-            self._process.popen.stdout.close()
+            os.close(self._drain.fd)
         for fd in self._fds.values():
             os.close(fd)
         self._fds = {}

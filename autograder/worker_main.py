@@ -1,12 +1,19 @@
 """The student worker: runs a submission's code cells in a sandbox and answers the grader's calls.
 
-This file is a standalone script. The grader (autograder/sandbox.py) reads its source,
-and protocol.py's, *before* any isolation and starts it as
+This file is a standalone script. It must not import the autograder package: that folder
+is exactly what the sandbox hides from the student. The grader (autograder/sandbox.py)
+reads its source, and protocol.py's, *before* any isolation and starts it once per grader
+process as the *zygote*:
 
-    unshare --mount --net --pid ... python -I -B -c <this source> <config JSON>
+    python -I -B -c <this source> --zygote <settings JSON>
 
-It must not import the autograder package: that folder is exactly what the sandbox hides
-from the student. The encoding comes as protocol.py's source in the config and is loaded
+The zygote imports the heavy libraries (numpy, torch, matplotlib, rlcourse) once, as the
+grader's user, runs no student code ever, and forks one process per worker the grader
+asks for, on a socket that also carries the worker's pipes. A fork costs milliseconds
+where importing torch costs seconds of CPU. The forked process (like `unshare --fork`)
+leaves the grader's session, enters new mount, network, IPC and pid namespaces and forks
+again; that child is pid 1 of the new pid namespace, mounts its own /proc, and goes on
+as below. The encoding comes as protocol.py's source in the worker's config and is loaded
 as a module, so grader and worker share one copy of it.
 
 What happens, in order:
@@ -20,7 +27,8 @@ What happens, in order:
    pipe. When it exits the kernel kills everything left in the pid namespace.
 3. confine the child: resource limits, no_new_privs, and an unprivileged uid/gid.
 4. preload numpy, torch (one thread) and rlcourse, so their import time is not charged
-   to the student; cap what Python prints; say hello with the facts of the isolation.
+   to the student; move to the grader's CPU, if it named one; cap what Python prints;
+   say hello with the facts of the isolation.
 5. run the program (the notebook's code cells, in one namespace, each cell's exception
    recorded and skipped), then answer requests until told to stop or the grader is gone.
 
@@ -38,6 +46,9 @@ import os
 import random
 import re
 import resource
+import select
+import signal
+import socket
 import struct
 import sys
 import time
@@ -46,13 +57,21 @@ import types
 
 MS_RDONLY, MS_NOSUID, MS_NODEV, MS_NOEXEC = 1, 2, 4, 8
 MS_REMOUNT, MS_BIND, MS_REC, MS_PRIVATE = 32, 4096, 16384, 1 << 18
-PR_SET_NO_NEW_PRIVS, PR_SET_SECCOMP, SECCOMP_MODE_FILTER = 38, 22, 2
+PR_SET_NO_NEW_PRIVS, PR_SET_SECCOMP, SECCOMP_MODE_FILTER, PR_SET_PDEATHSIG = 38, 22, 2, 1
+CLONE_NEWNS, CLONE_NEWIPC, CLONE_NEWPID, CLONE_NEWNET = 0x00020000, 0x08000000, 0x20000000, 0x40000000
 MESSAGE_CHARS = 500  # how much of an exception's message goes back to the grader
 CELL_NAME = re.compile(r"<cell (\d+)>")
 
 
 def main(argv):
-    config = json.loads(argv[1])
+    if argv[1] == "--zygote":
+        serve_zygote(json.loads(argv[2]))
+    else:
+        run(json.loads(argv[1]))
+
+
+def run(config):
+    """Isolate, fork the init, confine the worker and serve (steps 1 to 5 above)."""
     sys.argv = [""]  # the student sees an ordinary, empty command line
     protocol = load_protocol(config.pop("protocol_source"))
     facts = {"namespaces": False}
@@ -76,6 +95,97 @@ def load_protocol(source):
     sys.modules[module.__name__] = module
     exec(compile(source, "protocol.py", "exec"), module.__dict__)
     return module
+
+
+# ---------------------------------------------------------------- 0. the zygote
+
+
+def serve_zygote(settings):
+    """Import the libraries, then fork a worker for each request on the control socket.
+
+    A request is one message: {"config": ..., "environment": ...} with four file
+    descriptors attached (the worker's ends of the request, reply and status pipes, and
+    the write end of its output pipe). The answer is {"pid": ...} with a pidfd attached,
+    by which the grader watches and kills the new process. The zygote ends when the grader
+    closes the socket (or exits).
+    """
+    preload(settings["preload"])
+    control = socket.socket(fileno=settings["fd"])
+    while True:
+        reap()
+        if not select.select([control], [], [], 1.0)[0]:
+            continue
+        try:
+            message, fds, _, _ = socket.recv_fds(control, 1 << 22, 4)
+        except OSError:
+            os._exit(0)
+        if not message:
+            os._exit(0)  # the grader is gone
+        pid = os.fork()
+        if pid == 0:
+            control.close()
+            spawned(json.loads(message), fds)
+        for fd in fds:
+            os.close(fd)
+        pidfd = os.pidfd_open(pid)  # before the next reap(), so the pid cannot be reused yet
+        try:
+            socket.send_fds(control, [json.dumps({"pid": pid}).encode()], [pidfd])
+        except OSError:
+            os._exit(0)
+        finally:
+            os.close(pidfd)
+
+
+def reap():
+    """Collect the zygote's ended children (the grader watches them through pidfds)."""
+    while True:
+        try:
+            pid, _ = os.waitpid(-1, os.WNOHANG)
+        except ChildProcessError:
+            return
+        if pid == 0:
+            return
+
+
+def spawned(request, fds):
+    """A freshly forked process: become the worker's sandbox, then run it. Never returns."""
+    try:
+        requests, replies, status, output = fds
+        os.setsid()  # out of the grader's session and process group, like start_new_session
+        null = os.open(os.devnull, os.O_RDONLY)
+        os.dup2(null, 0)
+        os.dup2(output, 1)
+        os.dup2(output, 2)
+        for fd in (null, output):
+            os.close(fd)
+        os.environ.clear()
+        os.environ.update(request["environment"])
+        config = request["config"]
+        config["fds"] = {"requests": requests, "replies": replies, "status": status}
+        if config["isolate"]:
+            enter_namespaces(config)
+        run(config)
+    except BaseException:
+        traceback.print_exc()
+    os._exit(70)
+
+
+def enter_namespaces(config):
+    """New mount, IPC, network and pid namespaces, as `unshare --fork --kill-child
+    --mount-proc` gives them: this process stays outside and waits; its child, pid 1
+    inside, gets its own /proc and returns to run the worker."""
+    if libc().unshare(CLONE_NEWNS | CLONE_NEWIPC | CLONE_NEWNET | CLONE_NEWPID) != 0:
+        code = ctypes.get_errno()
+        raise OSError(code, f"unshare: {os.strerror(code)}")
+    child = os.fork()
+    if child:
+        for fd in [*config["fds"].values(), 0, 1, 2]:
+            os.close(fd)  # only the namespace's processes hold the grader's pipes
+        _, status = os.waitpid(child, 0)
+        os._exit(os.waitstatus_to_exitcode(status) & 0xFF)
+    libc().prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)  # --kill-child: gone when the outside one is
+    mount(None, "/", None, MS_REC | MS_PRIVATE)
+    mount("proc", "/proc", "proc", MS_NOSUID | MS_NODEV | MS_NOEXEC)
 
 
 # ---------------------------------------------------------------- 1. isolate (root)
@@ -497,6 +607,7 @@ class Server:
             started = time.perf_counter()
             preload(self.config["preload"])
             self.facts["import_seconds"] = time.perf_counter() - started
+            self.facts["cpu"] = pin_to_cpu(self.config.get("cpu"))
         except BaseException as error:
             self.send({"hello": {"problem": f"could not import: {type(error).__name__}: {error}"[:MESSAGE_CHARS]}})
             os._exit(1)
@@ -801,6 +912,15 @@ def preload(names):
     torch = sys.modules.get("torch")
     if torch is not None:
         torch.set_num_threads(1)
+
+
+def pin_to_cpu(cpu):
+    """Run on `cpu` from now on (the grader's thread runs there too, so a request and
+    its reply never wait for another CPU to wake up); returns the CPU, or None."""
+    if cpu is None or cpu not in os.sched_getaffinity(0):
+        return None
+    os.sched_setaffinity(0, {cpu})
+    return cpu
 
 
 def seed_everything(seed):

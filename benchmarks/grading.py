@@ -17,7 +17,7 @@ times grading all of them
   (a) by plain `nbgrader autograde ps1_mdp_review --force` (hidden tests in the student's
       kernel, through autograder.in_kernel);
   (b) by `python -m autograder grade` with --workers 1, into a course folder of its own;
-  (c) the same with --workers 2;
+  (c) the same with --workers 2 (two grading processes, each on a CPU of its own);
 
 each R times in turn (a, b, c, a, b, c, ...), and prints the median seconds,
 submissions per second and the throughput ratios. The machines are noisy, so only
@@ -391,8 +391,8 @@ def shorten(text: str, limit: int = 400) -> str:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--submissions", type=positive_int, default=6,
-                        help="how many submissions, correct, wrong and stub in turn (default 6)")
+    parser.add_argument("--submissions", type=positive_int, default=12,
+                        help="how many submissions, correct, wrong and stub in turn (default 12)")
     parser.add_argument("--repeats", type=positive_int, default=1,
                         help="time each grader this many times and take the median (default 1)")
     parser.add_argument("--keep", action="store_true", help="keep the temporary folder (logs, courses) and say where")

@@ -25,7 +25,7 @@ from pathlib import Path
 import pytest
 from nbgrader.api import Gradebook
 
-from autograder import config, gradebook
+from autograder import config, gradebook, sandbox
 from autograder.notebook import load_assignment
 from autograder.results import STATUSES
 from notebook_edits import Edit, Submission, add_code_cell, write_submission
@@ -320,19 +320,40 @@ def test_gradescope_export_of_one_student(exports):
 SLOW = "import time\ntime.sleep(120)  # the interrupt comes while this student is graded\n"
 
 
-def worker_processes(marker: str) -> list[int]:
-    """Processes whose command line holds `marker` (a worker's holds the folders it hides,
-    among them the course folder of the run that started it)."""
-    found = []
+def process_tree(root: int) -> dict[int, tuple[str, int]]:
+    """Every process below `root`, as pid -> (start time, real uid). A worker is the
+    command's great-great-grandchild: grading process, zygote, sandbox, init, worker."""
+    processes = {}
     for entry in os.listdir("/proc"):
         if entry.isdigit():
             try:
-                command = Path(f"/proc/{entry}/cmdline").read_bytes()
+                stat = Path(f"/proc/{entry}/stat").read_text()
+                status = Path(f"/proc/{entry}/status").read_text()
             except OSError:
                 continue
-            if marker.encode() in command and b"worker" in command:
-                found.append(int(entry))
-    return found
+            fields = stat.rsplit(")", 1)[1].split()
+            uid = int(next(line for line in status.splitlines() if line.startswith("Uid:")).split()[1])
+            processes[int(entry)] = (int(fields[1]), fields[19], uid)  # parent, start time, uid
+    below, todo = {}, [root]
+    while todo:
+        parent = todo.pop()
+        for pid, (ppid, started, uid) in processes.items():
+            if ppid == parent and pid not in below:
+                below[pid] = (started, uid)
+                todo.append(pid)
+    return below
+
+
+def still_running(processes: dict[int, tuple[str, int]]) -> list[int]:
+    """The pids of `processes` that are still the same processes (not ended, not reused)."""
+    alive = []
+    for pid, (started, _) in processes.items():
+        try:
+            if Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19] == started:
+                alive.append(pid)
+        except OSError:
+            pass
+    return alive
 
 
 def test_an_interrupted_run_keeps_what_it_graded(tmp_path):
@@ -356,7 +377,8 @@ def test_an_interrupted_run_keeps_what_it_graded(tmp_path):
             time.sleep(0.2)
         assert process.poll() is None, process.communicate()
         time.sleep(2)  # s3's notebook is running by now
-        assert worker_processes(str(course.resolve())), "no worker is grading s3"
+        tree = process_tree(process.pid)
+        assert any(uid in sandbox.UID_RANGE for _, uid in tree.values()), "no worker is grading s3"
         process.send_signal(signal.SIGINT)
         stdout, stderr = process.communicate(timeout=60)
     finally:
@@ -368,4 +390,7 @@ def test_an_interrupted_run_keeps_what_it_graded(tmp_path):
     assert set(report(course)["students"]) == {"s1", "s2"}
     assert scores(course) == {"s1": 0.0, "s2": 0.0}
     assert set(summary_lines(stdout)) == {"s1", "s2"}
-    assert not worker_processes(str(course.resolve()))
+    deadline = time.monotonic() + 10  # the zygotes end once their grading processes have gone
+    while still_running(tree) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not still_running(tree), "processes of the grader outlived it"

@@ -1,0 +1,166 @@
+"""Grading several submissions at once: `--workers N` runs N grading processes.
+
+Processes, not threads: a hidden test runs in the grader (the environment of every
+rollout, the comparisons, the encoding of every request), so grading threads would take
+turns on one interpreter lock and, on a two-core machine, grade no faster than one. Each
+grading process has its own interpreter and its own CPU, shared with the workers it
+talks to (see `Grader`'s `cpu`).
+
+The parent hands each idle process one submission at a time and receives its
+`StudentResult`; only the parent writes anything (gradebook, feedback, report), so a
+result is recorded the moment it arrives, and an interrupt loses none of them.
+
+    with GradingPool(kit, 2, seed=0, protected_paths=paths) as pool:
+        for submission, result in pool.grade(submissions):
+            ...
+
+The processes are forked from the parent (the assignment kit, with its hidden tests and
+the reference's program, is loaded once, before), and run only the grader's own code: the
+students' code runs in their sandboxed workers. A process that is told to stop (the
+parent's interrupt, or its exit) first closes its workers, so none is left behind.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+import traceback
+from collections import deque
+from multiprocessing.connection import Connection, wait
+from typing import Iterable, Iterator
+
+from .grader import AssignmentKit, Grader, GraderError
+
+# How long a grading process may take to close its workers once told to stop.
+STOP_SECONDS = 15.0
+
+
+class _Stopped(BaseException):
+    """Raised in a grading process by SIGTERM: the parent wants it gone."""
+
+
+def _raise_stopped(signum, frame):
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # once: the clean-up that follows is not cut short
+    raise _Stopped()
+
+
+def _serve(connection: Connection, kit: AssignmentKit, cpu: int, options: dict) -> None:
+    """A grading process: grade each (student_id, notebook) received, send back the result.
+
+    Sent back: ("result", StudentResult) or, once, ("grader_error", message) after which
+    the process ends. An interrupt is the parent's to handle (it tells the process to stop).
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    grader = None
+    try:
+        signal.signal(signal.SIGTERM, _raise_stopped)
+        grader = Grader(kit, cpu=cpu, **options)
+        try:
+            grader.warm_up()
+        except GraderError as error:
+            connection.send(("grader_error", str(error)))
+            return
+        while (task := connection.recv()) is not None:
+            student_id, notebook = task
+            try:
+                result = grader.grade(student_id, notebook)
+            except GraderError as error:
+                connection.send(("grader_error", str(error)))
+                return
+            connection.send(("result", result))
+    except (_Stopped, EOFError, BrokenPipeError):  # told to stop, or the parent is gone
+        pass
+    except BaseException:  # a bug in the grader: the parent says so and stops the run
+        try:
+            connection.send(("grader_error", f"a grading process failed:\n{traceback.format_exc()}"))
+        except (OSError, _Stopped):
+            pass
+    finally:
+        while True:  # a SIGTERM may still arrive here, once (its handler then ignores the next)
+            try:
+                if grader is not None:
+                    grader.stop()
+                    grader.close()
+                break
+            except _Stopped:
+                continue
+        os._exit(0)  # nothing of the parent's (atexit handlers, buffers) runs twice
+
+
+class GradingPool:
+    """`count` grading processes for one assignment; `options` go to each one's Grader."""
+
+    def __init__(self, kit: AssignmentKit, count: int, **options):
+        if count < 1:
+            raise ValueError(f"a grading pool needs at least one process, not {count}")
+        self.kit = kit
+        self.count = count
+        self.options = options
+        self._processes: list[multiprocessing.Process] = []
+        self._connections: list[Connection] = []
+        self._busy: dict[Connection, object] = {}  # connection -> the submission it grades
+
+    def __enter__(self) -> GradingPool:
+        cpus = sorted(os.sched_getaffinity(0))
+        context = multiprocessing.get_context("fork")
+        for index in range(self.count):
+            ours, theirs = context.Pipe()
+            process = context.Process(target=_serve, args=(theirs, self.kit, cpus[index % len(cpus)], self.options),
+                                      name=f"grader-{index + 1}", daemon=True)
+            process.start()
+            theirs.close()
+            self._processes.append(process)
+            self._connections.append(ours)
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.stop()
+
+    def grade(self, submissions: Iterable) -> Iterator[tuple[object, object]]:
+        """(submission, StudentResult) for each submission, in the order they finish.
+
+        Each submission needs `student_id` and `notebook`. Raises GraderError when a
+        process reports one (or ends without a word); the pool is then of no more use.
+        """
+        waiting = deque(submissions)
+        busy = self._busy
+        for connection in self._connections:
+            if waiting:
+                busy[connection] = self._send(connection, waiting.popleft())
+        while busy:
+            for connection in wait(list(busy)):
+                submission = busy.pop(connection)
+                try:
+                    kind, payload = connection.recv()
+                except (EOFError, OSError):
+                    raise GraderError(f"a grading process ended while grading {submission.student_id}") from None
+                if kind == "grader_error":
+                    raise GraderError(payload)
+                yield submission, payload
+                if waiting:
+                    busy[connection] = self._send(connection, waiting.popleft())
+
+    @staticmethod
+    def _send(connection: Connection, submission):
+        connection.send((submission.student_id, submission.notebook))
+        return submission
+
+    def stop(self) -> None:
+        """End every grading process; each closes its workers first. Safe to call twice."""
+        for connection, process in zip(self._connections, self._processes):
+            if connection in self._busy:
+                process.terminate()  # interrupted while grading: SIGTERM, caught in _serve
+            else:
+                try:
+                    connection.send(None)  # an idle process ends at once
+                except OSError:
+                    pass
+        for process in self._processes:
+            process.join(STOP_SECONDS)
+            if process.is_alive():
+                process.kill()
+                process.join()
+        for connection in self._connections:
+            connection.close()
+        self._processes, self._connections, self._busy = [], [], {}
