@@ -1,10 +1,12 @@
 """Shared set-up for the test suite.
 
 Plots are drawn with matplotlib's non-interactive Agg backend, so the tests run on a
-machine without a display and never open a window. The fixtures: `repo_root`, the
+machine without a display and never open a window. Under pytest-xdist each test process
+runs on one CPU (see pytest_configure). The fixtures: `repo_root`, the
 repository's folder, and `chain`, a tiny MDP with discount 0.5 for checking discounting.
 """
 
+import os
 from pathlib import Path
 
 import matplotlib
@@ -17,6 +19,16 @@ from rlcourse import MDP, Step  # noqa: E402
 
 #: The repository root: the folder that holds Makefile, _config.yml and tests/.
 REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+def pytest_configure(config):
+    """Under pytest-xdist each test process keeps to a CPU of its own, and so does all it
+    starts (graders, workers, book builds): a grader and its worker answer each other
+    without waking another CPU, and the test processes do not take turns on one."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")  # "gw0", "gw1", ...
+    cpus = sorted(os.sched_getaffinity(0))
+    if worker.startswith("gw") and len(cpus) > 1:
+        os.sched_setaffinity(0, {cpus[int(worker[2:]) % len(cpus)]})
 
 
 @pytest.fixture(scope="session")

@@ -356,23 +356,27 @@ def still_running(processes: dict[int, tuple[str, int]]) -> list[int]:
     return alive
 
 
-def test_an_interrupted_run_keeps_what_it_graded(tmp_path):
-    """Ctrl-C while the third of five students is graded: the two graded ones stay in the
-    gradebook and the report, the command exits 130 with a message, and no worker is left."""
+@pytest.mark.parametrize("workers", [1, 2])
+def test_an_interrupted_run_keeps_what_it_graded(tmp_path, workers):
+    """Ctrl-C while s3 (whose notebook sleeps) is graded: every student graded before it
+    stays in the gradebook and the report, the command exits 130 with a message, and no
+    process of the grader (grading processes, zygotes, workers) is left. With one grading
+    process that is s1 and s2; with two, the others finish while s3 sleeps."""
     submissions = tmp_path / "submissions"
     submissions.mkdir()
     for student in ("s1", "s2", "s4", "s5"):
         (submissions / f"{student}.ipynb").write_bytes(stub())
     (submissions / "s3.ipynb").write_bytes(edited(Submission("slow", edits=[add_code_cell(QL, SLOW)]), tmp_path))
     course = tmp_path / "course"
+    graded_first = {"s1", "s2"} if workers == 1 else {"s1", "s2", "s4", "s5"}
     process = subprocess.Popen([sys.executable, "-m", "autograder", "grade", ASSIGNMENT, str(submissions),
-                                "--course", str(course)], cwd=REPO_ROOT, stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True)
+                                "--course", str(course), "--workers", str(workers)], cwd=REPO_ROOT,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 180
         while time.monotonic() < deadline and process.poll() is None:
             path = course / "reports" / f"{ASSIGNMENT}.json"
-            if path.exists() and len(json.loads(path.read_text())["students"]) >= 2:
+            if path.exists() and len(json.loads(path.read_text())["students"]) >= len(graded_first):
                 break
             time.sleep(0.2)
         assert process.poll() is None, process.communicate()
@@ -386,10 +390,10 @@ def test_an_interrupted_run_keeps_what_it_graded(tmp_path):
             process.kill()
             process.communicate()
     assert process.returncode == 130, stderr
-    assert "interrupted: 2 of 5 submissions were graded" in stderr
-    assert set(report(course)["students"]) == {"s1", "s2"}
-    assert scores(course) == {"s1": 0.0, "s2": 0.0}
-    assert set(summary_lines(stdout)) == {"s1", "s2"}
+    assert f"interrupted: {len(graded_first)} of 5 submissions were graded" in stderr
+    assert set(report(course)["students"]) == graded_first
+    assert scores(course) == {student: 0.0 for student in graded_first}
+    assert set(summary_lines(stdout)) == graded_first
     deadline = time.monotonic() + 10  # the zygotes end once their grading processes have gone
     while still_running(tree) and time.monotonic() < deadline:
         time.sleep(0.1)

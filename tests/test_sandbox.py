@@ -651,3 +651,39 @@ def test_round_trip_is_fast(worker):
     for _ in range(300):
         worker.request({"op": "get", "handle": counter, "attribute": "count"}, 10)
     assert (time.perf_counter() - began) / 300 < 0.005
+
+
+# ---------------------------------------------------------------- zygote and CPUs
+
+
+def parent_of(pid: int) -> int:
+    return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+
+
+def test_workers_are_forked_by_one_zygote_per_process():
+    """Two workers of this process are forked by the same zygote (no fresh interpreter
+    each), and a zygote ends as soon as the grader process closes its socket."""
+    with small_worker(["x = 1"]) as first, small_worker(["x = 2"]) as second:
+        zygote = sandbox._zygote(())
+        assert parent_of(first._process.popen.pid) == parent_of(second._process.popen.pid) == zygote.popen.pid
+    private = sandbox._Zygote(())
+    private.close()
+    assert private.popen.returncode is not None
+
+
+def test_a_worker_runs_on_the_cpu_it_is_given():
+    """With cpu=N the worker runs on CPU N alone once it has imported its libraries."""
+    cpu = max(os.sched_getaffinity(0))
+    with small_worker(["import os\ndef where():\n    return sorted(os.sched_getaffinity(0))"], cpu=cpu) as pinned:
+        assert pinned.request({"op": "function", "name": "where", "args": [], "kwargs": {}}, timeout=10) == [cpu]
+
+
+def test_on_cpus_moves_the_thread_and_then_back():
+    """Inside the block the calling thread runs on the CPUs given; afterwards where it ran
+    before; CPUs this process may not use change nothing."""
+    before = os.sched_getaffinity(0)
+    with sandbox.on_cpus({min(before)}):
+        assert os.sched_getaffinity(0) == {min(before)}
+    assert os.sched_getaffinity(0) == before
+    with sandbox.on_cpus({max(before) + 4096}), sandbox.on_cpus(None):
+        assert os.sched_getaffinity(0) == before
