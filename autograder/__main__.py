@@ -19,9 +19,9 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from . import bundle, config, export, feedback, gradebook, reports
-from .grader import AssignmentKit, GraderError
-from .pool import GradingPool
+# Only light modules here: the grader (torch) and the gradebook (nbgrader, nbformat) take
+# seconds to import, so `grade` imports them once its zygotes are importing theirs.
+from . import config, export, feedback, reports, sandbox
 from .results import report_json
 from .submissions import SubmissionPathError, open_submissions
 
@@ -75,19 +75,29 @@ def grade(args) -> int:
         config.check_assignment(args.assignment)
     except ValueError as error:
         raise UsageError(str(error)) from None
-    kit = AssignmentKit.load(args.assignment)
-    db_url = gradebook.db_url(args.course)
     with open_submissions(args.assignment, args.paths, student=args.student, course_dir=args.course) as submissions:
         if not submissions:
             print(f"no submissions of {args.assignment} found", file=sys.stderr)
             return 0
-        protected = sorted({s.notebook.parent for s in submissions} | {args.course.resolve()})
-        # Before the progress bar (its monitor thread must not be forked); the grading
-        # processes start their workers while the gradebook is made ready.
-        with GradingPool(kit, min(args.workers, len(submissions)), seed=args.seed, protected_paths=protected) as pool:
-            gradebook.ensure_assignment(args.assignment, args.assignment, config.source_notebook(args.assignment),
-                                        db_url)
-            results, interrupted = grade_all(pool, kit, submissions, args, db_url)
+        processes = min(args.workers, len(submissions))
+        sandbox.start_zygotes(processes)  # their imports run while this process imports the grader
+        from . import gradebook
+        from .grader import AssignmentKit, GraderError
+        from .pool import GradingPool
+
+        try:
+            kit = AssignmentKit.load(args.assignment)
+            db_url = gradebook.db_url(args.course)
+            protected = sorted({s.notebook.parent for s in submissions} | {args.course.resolve()})
+            # Before the progress bar (its monitor thread must not be forked); the grading
+            # processes start their workers while the gradebook is made ready.
+            with GradingPool(kit, processes, seed=args.seed, protected_paths=protected) as pool:
+                gradebook.ensure_assignment(args.assignment, args.assignment,
+                                            config.source_notebook(args.assignment), db_url)
+                results, interrupted = grade_all(pool, kit, submissions, args, db_url)
+        except GraderError as error:
+            print(f"grader error (nothing was scored for the affected submission): {error}", file=sys.stderr)
+            return 1
     print_summary(results, kit)
     if args.json:
         args.json.write_text(json.dumps(report_json(args.assignment, results), indent=2) + "\n")
@@ -101,6 +111,8 @@ def grade(args) -> int:
 def grade_all(pool, kit, submissions, args, db_url):
     """Grade every submission on the pool's grading processes. Each finished student is
     written at once (gradebook, feedback, report), so an interrupt keeps them all."""
+    from . import gradebook
+
     results = []
     bar = tqdm(total=len(submissions), desc=f"grading {kit.name}", unit="student")
     try:
@@ -142,6 +154,8 @@ def print_summary(results, kit) -> None:
 # --- export --------------------------------------------------------------------
 
 def export_grades(args) -> int:
+    from . import gradebook
+
     report = reports.load(args.course, args.assignment)
     roster = read_roster(args.roster) if args.roster else gradebook.students(gradebook.db_url(args.course))
     exports = args.course / "exports"
@@ -169,15 +183,22 @@ def main(argv=None) -> int:
     args = parser().parse_args(argv)
     try:
         if args.command == "bundle":
-            print(f"wrote {bundle.write_bundle(args.output)}")
-            return 0
+            return write_bundle(args)
         return grade(args) if args.command == "grade" else export_grades(args)
-    except (UsageError, SubmissionPathError, reports.ReportError, FileNotFoundError, bundle.LeakError) as error:
+    except (UsageError, SubmissionPathError, reports.ReportError, FileNotFoundError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    except GraderError as error:
-        print(f"grader error (nothing was scored for the affected submission): {error}", file=sys.stderr)
-        return 1
+
+
+def write_bundle(args) -> int:
+    from . import bundle
+
+    try:
+        print(f"wrote {bundle.write_bundle(args.output)}")
+    except bundle.LeakError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    return 0
 
 
 if __name__ == "__main__":

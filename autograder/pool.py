@@ -16,8 +16,10 @@ result is recorded the moment it arrives, and an interrupt loses none of them.
 
 The processes are forked from the parent (the assignment kit, with its hidden tests and
 the reference's program, is loaded once, before), and run only the grader's own code: the
-students' code runs in their sandboxed workers. A process that is told to stop (the
-parent's interrupt, or its exit) first closes its workers, so none is left behind.
+students' code runs in their sandboxed workers. Each takes the zygote the parent started
+for it with `sandbox.start_zygotes`, if it did (else it starts its own). A process that
+is told to stop (the parent's interrupt, or its exit) first closes its workers, so none
+is left behind.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from collections import deque
 from multiprocessing.connection import Connection, wait
 from typing import Iterable, Iterator
 
+from . import sandbox
 from .grader import AssignmentKit, Grader, GraderError
 
 # How long a grading process may take to close its workers once told to stop.
@@ -45,13 +48,14 @@ def _raise_stopped(signum, frame):
     raise _Stopped()
 
 
-def _serve(connection: Connection, kit: AssignmentKit, cpu: int, options: dict) -> None:
+def _serve(connection: Connection, index: int, kit: AssignmentKit, cpu: int, options: dict) -> None:
     """A grading process: grade each (student_id, notebook) received, send back the result.
 
     Sent back: ("result", StudentResult) or, once, ("grader_error", message) after which
     the process ends. An interrupt is the parent's to handle (it tells the process to stop).
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sandbox.adopt_zygote(index)  # if the parent started one ahead for this process
     grader = None
     try:
         signal.signal(signal.SIGTERM, _raise_stopped)
@@ -100,18 +104,21 @@ class GradingPool:
         self._processes: list[multiprocessing.Process] = []
         self._connections: list[Connection] = []
         self._busy: dict[Connection, object] = {}  # connection -> the submission it grades
+        self._zygotes: list = []  # started ahead by sandbox.start_zygotes, one per process
 
     def __enter__(self) -> GradingPool:
         cpus = sorted(os.sched_getaffinity(0))
         context = multiprocessing.get_context("fork")
         for index in range(self.count):
             ours, theirs = context.Pipe()
-            process = context.Process(target=_serve, args=(theirs, self.kit, cpus[index % len(cpus)], self.options),
+            process = context.Process(target=_serve,
+                                      args=(theirs, index, self.kit, cpus[index % len(cpus)], self.options),
                                       name=f"grader-{index + 1}", daemon=True)
             process.start()
             theirs.close()
             self._processes.append(process)
             self._connections.append(ours)
+        self._zygotes = sandbox.release_zygotes()
         return self
 
     def __exit__(self, *exc_info) -> None:
@@ -163,4 +170,5 @@ class GradingPool:
                 process.join()
         for connection in self._connections:
             connection.close()
-        self._processes, self._connections, self._busy = [], [], {}
+        sandbox.wait_for_zygotes(self._zygotes)
+        self._processes, self._connections, self._busy, self._zygotes = [], [], {}, []

@@ -386,10 +386,12 @@ class _Zygote:
     """The process that forks every worker of this grader process (worker_main.py's
     `serve_zygote`): it has imported the libraries in `preload` once, so a new worker
     costs a fork instead of seconds of imports. It runs only the worker script's own
-    code, never a student's, and ends when this process closes its socket (or exits)."""
+    code, never a student's, and ends when every copy of its socket is closed (when the
+    grader process that uses it closes it, or exits)."""
 
     def __init__(self, preload: tuple[str, ...]):
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        self.preload = preload
         self.home = tempfile.mkdtemp(prefix="sandbox-zygote-")  # matplotlib's settings and font cache
         settings = {"fd": theirs.fileno(), "preload": list(preload)}
         try:
@@ -400,12 +402,13 @@ class _Zygote:
         finally:
             theirs.close()
         self.socket = ours
-        self.owner = os.getpid()  # a forked grader process must start its own
+        self.pidfd = os.pidfd_open(self.popen.pid)  # tells its end in any process, not only its parent's
+        self.starter = self.owner = os.getpid()  # a forked grader process uses its own (see adopt_zygote)
         self.lock = threading.Lock()
 
     @property
     def usable(self) -> bool:
-        return self.owner == os.getpid() and self.popen.poll() is None
+        return self.owner == os.getpid() and not select.select([self.pidfd], [], [], 0)[0]
 
     def spawn(self, config: dict, environment: dict, fds: dict[str, int]) -> _Spawned:
         """Fork a worker that runs worker_main.run(config) with `fds` as its pipes."""
@@ -423,18 +426,25 @@ class _Zygote:
             raise SandboxError("the worker factory (zygote) ended; see the messages above")
         return _Spawned(json.loads(answer)["pid"], pidfds[0])
 
-    def close(self) -> None:
+    def let_go(self) -> None:
+        """Close this process's copy of the socket (the zygote serves another process)."""
         self.socket.close()
-        try:
-            self.popen.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.popen.kill()
+        os.close(self.pidfd)
+
+    def close(self) -> None:
+        """Close the socket and wait (up to 10 s, then kill) until the zygote has ended."""
+        self.socket.close()
+        if not select.select([self.pidfd], [], [], 10)[0]:
+            signal.pidfd_send_signal(self.pidfd, signal.SIGKILL)
+        os.close(self.pidfd)
+        if self.starter == os.getpid():
             self.popen.wait()
-        shutil.rmtree(self.home, ignore_errors=True)
+            shutil.rmtree(self.home, ignore_errors=True)
 
 
 _zygotes: dict[tuple[str, ...], _Zygote] = {}
 _zygotes_lock = threading.Lock()
+_started_ahead: list[_Zygote] = []  # for grading processes about to be forked (start_zygotes)
 
 
 def _zygote(preload: tuple[str, ...]) -> _Zygote:
@@ -448,11 +458,54 @@ def _zygote(preload: tuple[str, ...]) -> _Zygote:
         return zygote
 
 
+def start_zygotes(count: int, preload=PRELOAD) -> None:
+    """Start `count` zygotes now, one for each grading process this process is about to
+    fork (each takes its own with adopt_zygote): their imports, seconds of CPU, then run
+    while this process imports the grader."""
+    with _zygotes_lock:
+        _started_ahead.extend(_Zygote(tuple(preload)) for _ in range(count))
+
+
+def adopt_zygote(index: int) -> None:
+    """In a forked grading process: make zygote `index` of start_zygotes this process's
+    own, and close the copies of the others (they serve the other processes)."""
+    with _zygotes_lock:
+        for number, zygote in enumerate(_started_ahead):
+            if number == index:
+                zygote.owner = os.getpid()
+                _zygotes[zygote.preload] = zygote
+            else:
+                zygote.let_go()
+        _started_ahead.clear()
+
+
+def release_zygotes() -> list[_Zygote]:
+    """In the process that forked the grading processes: close its copies of the zygotes
+    started ahead and return them, for `wait_for_zygotes` once the processes are gone."""
+    with _zygotes_lock:
+        released, _started_ahead[:] = list(_started_ahead), []
+    for zygote in released:
+        zygote.socket.close()
+    return released
+
+
+def wait_for_zygotes(zygotes: list[_Zygote]) -> None:
+    """Reap released zygotes: each ends once the grading process that used it is gone."""
+    for zygote in zygotes:
+        if not select.select([zygote.pidfd], [], [], 10)[0]:
+            signal.pidfd_send_signal(zygote.pidfd, signal.SIGKILL)
+        os.close(zygote.pidfd)
+        zygote.popen.wait()
+        shutil.rmtree(zygote.home, ignore_errors=True)
+
+
 @atexit.register
 def _close_zygotes() -> None:
     for zygote in _zygotes.values():
         if zygote.owner == os.getpid():
             zygote.close()
+    for zygote in release_zygotes():  # started ahead but never handed to a grading process
+        wait_for_zygotes([zygote])
 
 
 class _OutputDrain(threading.Thread):

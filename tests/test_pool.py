@@ -9,7 +9,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from autograder import config
+from autograder import config, sandbox
 from autograder.grader import AssignmentKit, Grader, GraderError
 from autograder.pool import GradingPool
 from ps1_submissions import ASSIGNMENT
@@ -56,3 +56,21 @@ def test_a_failing_reference_stops_the_run_with_its_message(kit):
 def test_a_pool_needs_a_process():
     with pytest.raises(ValueError, match="at least one"):
         GradingPool(None, 0)
+
+
+def children_of(pid: int) -> list[int]:
+    return [int(child) for child in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+
+
+def test_zygotes_started_ahead_serve_one_process_each_and_end_with_the_pool(kit):
+    """The command starts a zygote per grading process before it imports the grader:
+    each process forks its workers from its own one, and all of them end with the pool."""
+    sandbox.start_zygotes(2)
+    started = list(sandbox._started_ahead)
+    stub = config.release_notebook(ASSIGNMENT)
+    with GradingPool(kit, 2) as pool:
+        results = list(pool.grade([submission("a", stub), submission("b", stub)]))
+        assert len(results) == 2 and not sandbox._started_ahead
+        # Each process keeps a reference and a spare worker alive between submissions.
+        assert all(len(children_of(zygote.popen.pid)) >= 2 for zygote in started)
+    assert all(zygote.popen.returncode is not None for zygote in started)
