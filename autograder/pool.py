@@ -60,21 +60,17 @@ def _serve(connection: Connection, index: int, kit: AssignmentKit, cpu: int, opt
     try:
         signal.signal(signal.SIGTERM, _raise_stopped)
         grader = Grader(kit, cpu=cpu, **options)
-        try:
-            grader.warm_up()
-        except GraderError as error:
-            connection.send(("grader_error", str(error)))
-            return
+        grader.warm_up()
         while (task := connection.recv()) is not None:
             student_id, notebook = task
-            try:
-                result = grader.grade(student_id, notebook)
-            except GraderError as error:
-                connection.send(("grader_error", str(error)))
-                return
-            connection.send(("result", result))
+            connection.send(("result", grader.grade(student_id, notebook)))
     except (_Stopped, EOFError, BrokenPipeError):  # told to stop, or the parent is gone
         pass
+    except GraderError as error:  # the instructor's side: no submission can be scored
+        try:
+            connection.send(("grader_error", str(error)))
+        except (OSError, _Stopped):
+            pass
     except BaseException:  # a bug in the grader: the parent says so and stops the run
         try:
             connection.send(("grader_error", f"a grading process failed:\n{traceback.format_exc()}"))
