@@ -24,8 +24,11 @@ submissions per second and the throughput ratios. The machines are noisy, so onl
 ratios measured side by side mean anything. It also prints the score each grader gave
 each submission and says where they disagree (exit status 1 if they do).
 
-Each time is the whole command, process start-up included. Nothing is written into the
-repository; the temporary folder is removed at the end unless --keep is given.
+Each time is the whole command, process start-up included. So that start-up does not
+hide the throughput of grading itself, it then does the same on a second course of 2N
+submissions and prints what the N more cost each command (the time on 2N less the time
+on N) and those ratios. Nothing is written into the repository; the temporary folder is
+removed at the end unless --keep is given.
 """
 
 from __future__ import annotations
@@ -239,16 +242,18 @@ def our_scores(report: Path) -> dict:
     }
 
 
-def measure(args, tmp: Path, students: list[Student]) -> list[Measurement]:
+def measure(args, tmp: Path, count: int, students: list[Student]) -> list[Measurement]:
+    """Time the three commands on a course of `count` submissions (in tmp/size-<count>)."""
     nbgrader, alembic = find_tool("nbgrader"), find_tool("alembic")
     env = tool_environment([nbgrader, alembic])
+    tmp = tmp / f"size-{count}"
     course = tmp / "nbgrader"
     from autograder import config
 
-    course.mkdir()
-    print("building the nbgrader course and the submissions ...", flush=True)
+    course.mkdir(parents=True)
+    print(f"building an nbgrader course with {count} submissions ...", flush=True)
     config_option, db_url = make_course(course, nbgrader, env, config.source_notebook(ASSIGNMENT))
-    students[:] = make_submissions(course, args.submissions, course / "release" / ASSIGNMENT / f"{ASSIGNMENT}.ipynb")
+    students[:] = make_submissions(course, count, course / "release" / ASSIGNMENT / f"{ASSIGNMENT}.ipynb")
     counts = ", ".join(f"{sum(s.kind == k for s in students)} {k}" for k in KINDS)
     print(f"grading {len(students)} submissions of {ASSIGNMENT} ({counts}), {args.repeats} time(s) each", flush=True)
 
@@ -296,6 +301,26 @@ def print_times(measurements: list[Measurement], count: int, repeats: int) -> No
     print(f"throughput ratio, this grader (2 workers) / plain nbgrader:  {plain.median / two.median:.2f}")
 
 
+def print_marginal(small: list[Measurement], large: list[Measurement], count: int) -> None:
+    """What `count` more submissions cost each command: the time of the large course less
+    the small one's. Start-up (imports, the first submission's reference answers) cancels
+    out, so these ratios are the throughput of grading itself."""
+    extra = [big.median - little.median for little, big in zip(small, large)]
+    print()
+    print(f"each command on {2 * count} submissions less on {count}: the cost of {count} more, start-up left out")
+    width = max(len(m.label) for m in small)
+    print(f"{'':<{width}}  {'seconds':>8}  {'s/submission':>12}")
+    for measurement, seconds in zip(small, extra):
+        print(f"{measurement.label:<{width}}  {seconds:>8.1f}  {seconds / count:>12.2f}")
+    plain, one, two = extra
+    if min(extra) <= 0:
+        print("a larger course did not take longer (too few submissions for the noise?): no ratios")
+        return
+    print()
+    print(f"per additional submission, this grader (1 worker) / plain nbgrader:   {plain / one:.2f}")
+    print(f"per additional submission, this grader (2 workers) / (1 worker):      {one / two:.2f}")
+
+
 def total(parts: dict | None) -> str:
     if parts is None:
         return "not graded"
@@ -322,15 +347,16 @@ def differences(a: dict, b: dict, students: list[Student]) -> list[tuple[str, st
     return found
 
 
-def print_scores(measurements: list[Measurement], students: list[Student]) -> list[str]:
-    """The scores side by side (from the first run); print and return every difference
-    that the design does not explain: between the graders, between 1 and 2 workers, or
-    between the repeats of one grader."""
+def print_scores(measurements: list[Measurement], students: list[Student], table: bool = True) -> list[str]:
+    """The scores side by side (from the first run, if `table`); print and return every
+    difference that the design does not explain: between the graders, between 1 and 2
+    workers, or between the repeats of one grader."""
     plain, one, two = measurements
     print()
     width = max(len("student"), *(len(s.student_id) for s in students))
-    print(f"{'student':<{width}}  {'nbgrader':>10}  {'ours (1w)':>10}  {'ours (2w)':>10}  submission")
-    for student in students:
+    if table:
+        print(f"{'student':<{width}}  {'nbgrader':>10}  {'ours (1w)':>10}  {'ours (2w)':>10}  submission")
+    for student in students if table else ():
         sid = student.student_id
         what = student.kind + (f": {student.detail}" if student.detail else "")
         print(f"{sid:<{width}}  {total(plain.scores[0].get(sid)):>10}  {total(one.scores[0].get(sid)):>10}  "
@@ -409,10 +435,15 @@ def main(argv=None) -> int:
 
     tmp = Path(tempfile.mkdtemp(prefix="grading-benchmark-"))
     students: list[Student] = []
+    more: list[Student] = []
     try:
-        measurements = measure(args, tmp, students)
+        measurements = measure(args, tmp, args.submissions, students)
+        larger = measure(args, tmp, 2 * args.submissions, more)
         print_times(measurements, len(students), args.repeats)
+        print_marginal(measurements, larger, args.submissions)
         problems = print_scores(measurements, students)
+        print(f"and on the course of {len(more)} submissions:", end="")
+        problems += print_scores(larger, more, table=False)
     except BenchmarkError as error:
         print(f"\nerror: {error}", file=sys.stderr)
         return 1
