@@ -137,6 +137,7 @@ def replace_answer(grade_id: str, source: str):
     return edit
 
 
+# A correct agent written another way: Nested dicts behind the accessors, other loops and other random calls.
 VARIANT = Submission("variant", edits=[
     replace_answer(EPS, VARIANT_EPS), replace_answer(MC, VARIANT_MC),
     replace_answer(SARSA, VARIANT_SARSA), replace_answer(QL, VARIANT_QL),
@@ -148,6 +149,11 @@ def mutant_submission(mutant: Mutant) -> Submission:
 
 
 ALL_PARTS = ("epsilon_greedy", "monte_carlo", "sarsa", "q_learning", "learning")
+
+# Two parts the regrading test grades twice.
+REGRADE_PARTS = ("epsilon_greedy", "q_learning")
+# What the solution earns, all parts together.
+TOTAL_POINTS = 10
 
 
 # --- hostile submissions ------------------------------------------------------------

@@ -10,6 +10,11 @@ ASSIGNMENT = "ps3_policy_gradient"
 ANSWER = "answer_reinforce"
 ALL_PARTS = ("policy", "sampling", "feedback", "learning")
 
+# Two parts the regrading test grades twice.
+REGRADE_PARTS = ("policy", "feedback")
+# What the solution earns, all parts together.
+TOTAL_POINTS = 10
+
 LOSS = "loss = -utility * torch.stack(log_probabilities).sum()"
 SOFTMAX = "return torch.softmax(logits[rows], dim=0)"
 SAMPLE = "return self.rng.choices(self.actions(state), weights=probabilities)[0]"
@@ -115,6 +120,7 @@ def replace_answer(grade_id: str, source: str):
     return edit
 
 
+# A correct agent written another way: Masked logits and log_softmax, torch.multinomial, the utility accumulated backwards, other buffers.
 VARIANT = Submission("variant", edits=[replace_answer(ANSWER, VARIANT_REINFORCE)])
 
 

@@ -15,6 +15,11 @@ AC = "answer_actor_critic"
 
 ALL_PARTS = ("estimators", "control_variate", "softmax_policy", "reinforce_baseline", "actor_critic", "learning")
 
+# Two parts the regrading test grades twice.
+REGRADE_PARTS = ("estimators", "softmax_policy")
+# What the solution earns, all parts together.
+TOTAL_POINTS = 13
+
 MUTANTS = [
     # --- estimators: the lecture's two bugs and two more
     Mutant("unnormalised probabilities", (
@@ -194,6 +199,8 @@ def replace_answer(grade_id: str, source: str):
     return edit
 
 
+# A correct agent written another way: rng.choices and numpy for the estimators, masked logits and inverse-CDF sampling for the policy,
+# vectorised losses with separate backward passes.
 VARIANT = Submission("variant", edits=[
     replace_answer(EST, VARIANT_EST), replace_answer(CV, VARIANT_CV), replace_answer(PI, VARIANT_PI),
     replace_answer(RB, VARIANT_RB), replace_answer(AC, VARIANT_AC),

@@ -8,6 +8,11 @@ from notebook_edits import Edit, Mutant, Submission, find_cell
 ASSIGNMENT = "ps2_function_approximation"
 ALL_PARTS = ("epsilon_greedy", "update", "learning")
 
+# Two parts the regrading test grades twice.
+REGRADE_PARTS = ("epsilon_greedy", "update")
+# What the solution earns, all parts together.
+TOTAL_POINTS = 10
+
 EPS = "answer_epsilon_greedy"
 UPDATE = "answer_update"
 
@@ -103,6 +108,7 @@ def replace_answer(grade_id: str, source: str):
     return edit
 
 
+# A correct agent written another way: A batched forward pass, other random calls, the target from .item(), the loss from torch.nn.functional.
 VARIANT = Submission("variant", edits=[replace_answer(EPS, VARIANT_EPS), replace_answer(UPDATE, VARIANT_UPDATE)])
 
 

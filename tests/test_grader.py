@@ -1,0 +1,126 @@
+"""The trusted grader on every assignment: full marks for the solution and for a correct
+agent written another way (under several seeds), zero for the untouched student copy,
+every classic bug loses the part it breaks, and regrading gives the same verdicts.
+
+Each assignment's submissions (its mutants, its variant) are in tests/<psN>_submissions.py.
+"""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+import ps1_submissions
+import ps2_submissions
+import ps3_submissions
+import ps4_submissions
+from autograder import config
+from autograder.grader import AssignmentKit, Grader
+from notebook_edits import write_submission
+
+CASES = [ps1_submissions, ps2_submissions, ps3_submissions, ps4_submissions]
+
+# With the reference's answers remembered, a whole submission grades well within this
+# (measured: 1.5 s for ps1 to 10 s for ps4 on two busy cores). The bound only catches a
+# part that became far slower.
+GRADING_SECONDS = 30.0
+
+
+def by_assignment(cases):
+    return pytest.mark.parametrize("case", cases, ids=lambda case: case.ASSIGNMENT)
+
+
+@pytest.fixture(scope="module")
+def grader_for():
+    """A grader (seed 0) per assignment, kept for the module so the reference's answers
+    are remembered between tests."""
+    graders: dict[str, Grader] = {}
+
+    def grader(assignment: str) -> Grader:
+        if assignment not in graders:
+            graders[assignment] = Grader(AssignmentKit.load(assignment), seed=0)
+        return graders[assignment]
+
+    yield grader
+    for made in graders.values():
+        made.close()
+
+
+def statuses(result) -> dict[str, str]:
+    return {grade_id: part.status for grade_id, part in result.parts.items()}
+
+
+@by_assignment(CASES)
+def test_the_solution_gets_full_marks(grader_for, case):
+    """The instructor's solution passes every part and earns every point, in namespaces;
+    graded a second time (the reference's answers remembered), it is quick."""
+    grader = grader_for(case.ASSIGNMENT)
+    result = grader.grade("solution", config.source_notebook(case.ASSIGNMENT))
+    assert statuses(result) == {part: "passed" for part in case.ALL_PARTS}, \
+        {p: r.message for p, r in result.parts.items()}
+    assert result.score == result.max_score == case.TOTAL_POINTS
+    assert "namespaces" in result.isolation
+    start = time.monotonic()
+    again = grader.grade("solution", config.source_notebook(case.ASSIGNMENT))
+    assert again.score == again.max_score
+    assert time.monotonic() - start < GRADING_SECONDS
+
+
+@by_assignment(CASES)
+def test_the_untouched_student_copy_gets_zero(grader_for, case):
+    """The generated student copy earns nothing, and every part says why (failed or
+    error), rather than crashing the grader."""
+    result = grader_for(case.ASSIGNMENT).grade("stub", config.release_notebook(case.ASSIGNMENT))
+    assert result.score == 0
+    assert set(statuses(result)) == set(case.ALL_PARTS)
+    assert set(statuses(result).values()) <= {"failed", "error"}
+    assert all("NotImplementedError" in part.message for part in result.parts.values())
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@by_assignment(CASES)
+def test_a_correct_agent_written_differently_gets_full_marks(tmp_path, case, seed):
+    """The variant of each submissions module (other containers, loops, random calls,
+    vectorised losses): still full marks, whatever seed the hidden tests use."""
+    grader = Grader(AssignmentKit.load(case.ASSIGNMENT), seed=seed)
+    try:
+        result = grader.grade("variant", write_submission(case.ASSIGNMENT, case.VARIANT, tmp_path))
+    finally:
+        grader.close()
+    assert result.score == result.max_score, {p: r.message for p, r in result.parts.items() if r.status != "passed"}
+
+
+MUTANTS = [pytest.param(case, mutant, id=f"{case.ASSIGNMENT}-{mutant.name}") for case in CASES
+           for mutant in case.MUTANTS]
+
+
+@pytest.mark.parametrize("case, mutant", MUTANTS)
+def test_each_classic_bug_loses_its_part(grader_for, tmp_path, case, mutant):
+    """A solution with one classic bug loses the part that bug breaks, with a message."""
+    path = write_submission(case.ASSIGNMENT, case.mutant_submission(mutant), tmp_path)
+    result = grader_for(case.ASSIGNMENT).grade(mutant.name, path, parts=mutant.loses)
+    for part in mutant.loses:
+        assert result.parts[part].status in ("failed", "error"), f"{mutant.name} kept {part}"
+        assert result.parts[part].message
+
+
+@by_assignment(CASES)
+def test_regrading_gives_the_same_verdicts(grader_for, tmp_path, case):
+    """The same submission graded twice with the same seed gets the same verdicts,
+    messages included."""
+    grader = grader_for(case.ASSIGNMENT)
+    path = write_submission(case.ASSIGNMENT, case.mutant_submission(case.MUTANTS[0]), tmp_path)
+    first = grader.grade("again", path, parts=case.REGRADE_PARTS)
+    second = grader.grade("again", path, parts=case.REGRADE_PARTS)
+    assert first.to_json() == second.to_json()
+
+
+def test_the_gradient_through_the_target_is_named_in_the_feedback(grader_for, tmp_path):
+    """ps2: the lecture's bug gets feedback that says what differed: the next state's
+    weight moved."""
+    case = ps2_submissions
+    mutant = next(m for m in case.MUTANTS if m.name == "gradient through the target")
+    path = write_submission(case.ASSIGNMENT, case.mutant_submission(mutant), tmp_path)
+    message = grader_for(case.ASSIGNMENT).grade("full-gradient", path, parts=("update",)).parts["update"].message
+    assert "the target must be a constant" in message, message
