@@ -81,6 +81,7 @@ class Grader:
         self.protected_paths = tuple(protected_paths)
         self.part_seconds = part_seconds
         self.cpu = cpu
+        self._own_cpu = None if cpu is None else {cpu}  # where this grader's thread runs while it grades
         self._anywhere = os.sched_getaffinity(0)  # where a worker imports its libraries
         self._reference: Worker | None = None
         self._current: Worker | None = None  # the student worker in use, for stop()
@@ -147,7 +148,7 @@ class Grader:
     def warm_up(self) -> None:
         """Start the reference and a spare student worker now, before the first submission
         arrives (a grading process does this while the others are still starting)."""
-        with on_cpus(None if self.cpu is None else {self.cpu}):
+        with on_cpus(self._own_cpu):
             self._spare = self._spare or self._launch("student")
             self._reference_session()
 
@@ -174,7 +175,7 @@ class Grader:
 
         parts: grade only these grade_ids (all parts when None).
         """
-        with on_cpus(None if self.cpu is None else {self.cpu}):
+        with on_cpus(self._own_cpu):
             return self._grade(student_id, notebook, parts)
 
     def _grade(self, student_id: str, notebook: Path, parts) -> StudentResult:

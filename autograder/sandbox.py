@@ -432,8 +432,13 @@ class _Zygote:
         os.close(self.pidfd)
 
     def close(self) -> None:
-        """Close the socket and wait (up to 10 s, then kill) until the zygote has ended."""
+        """Close the socket (the zygote then ends) and wait until it has."""
         self.socket.close()
+        self.await_end()
+
+    def await_end(self) -> None:
+        """Wait (up to 10 s, then kill) until the zygote has ended; reap it and remove its
+        folder where this process started it."""
         if not select.select([self.pidfd], [], [], 10)[0]:
             signal.pidfd_send_signal(self.pidfd, signal.SIGKILL)
         os.close(self.pidfd)
@@ -492,11 +497,7 @@ def release_zygotes() -> list[_Zygote]:
 def wait_for_zygotes(zygotes: list[_Zygote]) -> None:
     """Reap released zygotes: each ends once the grading process that used it is gone."""
     for zygote in zygotes:
-        if not select.select([zygote.pidfd], [], [], 10)[0]:
-            signal.pidfd_send_signal(zygote.pidfd, signal.SIGKILL)
-        os.close(zygote.pidfd)
-        zygote.popen.wait()
-        shutil.rmtree(zygote.home, ignore_errors=True)
+        zygote.await_end()
 
 
 @atexit.register
@@ -504,8 +505,7 @@ def _close_zygotes() -> None:
     for zygote in _zygotes.values():
         if zygote.owner == os.getpid():
             zygote.close()
-    for zygote in release_zygotes():  # started ahead but never handed to a grading process
-        wait_for_zygotes([zygote])
+    wait_for_zygotes(release_zygotes())  # started ahead but never handed to a grading process
 
 
 class _OutputDrain(threading.Thread):
