@@ -75,6 +75,15 @@ def binomial_bounds(n: int, p: float, false_alarm: float = FREQUENCY_FALSE_ALARM
     return lo, hi
 
 
+def expect_frequency(chosen: list, action, p: float, message: Callable[[int, int, int], str]) -> None:
+    """Fail the part unless `action` occurs in `chosen` as often as a Binomial(len(chosen), p)
+    count may (see binomial_bounds); `message(count, lo, hi)` says what was seen."""
+    count = sum(a == action for a in chosen)
+    lo, hi = binomial_bounds(len(chosen), p)
+    if not lo <= count <= hi:
+        raise Failed(message(count, lo, hi))
+
+
 def tram_action_table(mdp: FlakyTramMDP) -> Table:
     """The valid actions of every state of `mdp` (none at the end), as the agent is told them
     (a plain-data function: the agent never sees the MDP)."""

@@ -22,7 +22,7 @@ from ..session import Agent, RemoteAgent, Session
 from .common import (
     Failed,
     Part,
-    binomial_bounds,
+    expect_frequency,
     close,
     describe_step,
     expect,
@@ -97,9 +97,7 @@ def check_epsilon_greedy(student: Session, reference: Session, rng: random.Rando
             greedy = max(valid, key=lambda a: q[(state, a)])
             for action in valid:
                 p = epsilon / len(valid) + (1 - epsilon if action == greedy else 0.0)
-                count = sum(a == action for a in chosen)
-                lo, hi = binomial_bounds(calls_per_state, p)
-                expect(lo <= count <= hi, (
+                expect_frequency(chosen, action, p, lambda count, lo, hi: (
                     f"with epsilon={epsilon} and Q-values {', '.join(f'Q({state}, {a!r})={q[(state, a)]:g}' for a in valid)}, "
                     f"get_action({state}) chose {action!r} {count} times in {calls_per_state} calls; "
                     f"epsilon-greedy chooses it with probability {p:g}, so between {lo} and {hi} times is expected"

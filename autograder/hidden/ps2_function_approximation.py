@@ -26,7 +26,7 @@ from ..session import Agent, RemoteAgent, Session
 from .common import (
     Failed,
     Part,
-    binomial_bounds,
+    expect_frequency,
     close,
     describe_step,
     expect,
@@ -149,9 +149,7 @@ def check_epsilon_greedy(student: Session, reference: Session, rng: random.Rando
                                 f"valid actions {valid} there")
             for action in valid:
                 p = epsilon / len(valid) + (1 - epsilon if action == greedy[state] else 0.0)
-                count = sum(a == action for a in chosen)
-                lo, hi = binomial_bounds(calls_per_state, p)
-                expect(lo <= count <= hi, (
+                expect_frequency(chosen, action, p, lambda count, lo, hi: (
                     f"with epsilon={epsilon} and {shown(state)}, get_action({state}) chose {action!r} {count} times in "
                     f"{calls_per_state} calls; epsilon-greedy chooses it with probability {p:g}, so between {lo} and "
                     f"{hi} times is expected"

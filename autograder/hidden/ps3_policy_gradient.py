@@ -18,7 +18,7 @@ import statistics
 from rlcourse import FlakyTramMDP, simulate, value_iteration
 
 from ..session import Agent, RemoteAgent, Session
-from .common import Failed, Part, binomial_bounds, describe_step, expect, scripted_rollout, tram_action_table
+from .common import Failed, Part, describe_step, expect, expect_frequency, scripted_rollout, tram_action_table
 
 MDP = FlakyTramMDP(num_locs=6, failure_prob=0.1)
 LARGER_MDP = FlakyTramMDP(num_locs=8, failure_prob=0.1)
@@ -172,9 +172,7 @@ def check_sampling(student: Session, reference: Session, rng: random.Random) -> 
                 continue
             probabilities = own_policy(agent, state, valid) or softmax_policy(MDP, order, weight, state)
             for action, p in zip(valid, probabilities):
-                count = sum(a == action for a in chosen)
-                lo, hi = binomial_bounds(CALLS_PER_STATE, p)
-                expect(lo <= count <= hi, (
+                expect_frequency(chosen, action, p, lambda count, lo, hi: (
                     f"{describe_settings(settings)} with theta set so that pi({state}) = "
                     f"{fmt(probabilities)} over {valid}: get_action({state}) chose {action!r} {count} times in "
                     f"{CALLS_PER_STATE} calls; sampling from pi chooses it with probability {p:.4g}, so between "

@@ -26,7 +26,7 @@ from .common import (
     FREQUENCY_FALSE_ALARM,
     Failed,
     Part,
-    binomial_bounds,
+    expect_frequency,
     close,
     describe_step,
     expect,
@@ -292,9 +292,7 @@ def check_softmax_policy(student: Session, reference: Session, rng: random.Rando
             invalid = sorted({repr(a) for a in chosen if a not in valid})
             expect(not invalid, f"get_action({state}) returned {', '.join(invalid)}, which is not a valid action there")
             for action in valid:
-                count = sum(a == action for a in chosen)
-                lo, hi = binomial_bounds(calls, probabilities_state[action])
-                expect(lo <= count <= hi, (
+                expect_frequency(chosen, action, probabilities_state[action], lambda count, lo, hi: (
                     f"with {shown}, get_action({state}) chose {action!r} {count} times in {calls} calls; your pi({state}) "
                     f"gives it the probability {probabilities_state[action]:.4f}, so between {lo} and {hi} times is "
                     "expected: sample from pi, do not take the most likely action"
