@@ -57,6 +57,15 @@ def find_cell(notebook, grade_id: str):
     raise AssertionError(f"no cell {grade_id} in the notebook")
 
 
+def replace_answer(grade_id: str, source: str):
+    """An edit that replaces the whole source of the cell `grade_id` (an answer written another way)."""
+
+    def edit(notebook) -> None:
+        find_cell(notebook, grade_id).source = source
+
+    return edit
+
+
 def add_code_cell(after: str, source: str):
     """An edit that inserts a new code cell (no nbgrader metadata) after cell `after`."""
 

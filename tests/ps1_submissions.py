@@ -10,7 +10,7 @@ from typing import Callable
 
 import nbformat
 
-from notebook_edits import Edit, Mutant, Submission, add_code_cell, find_cell, write_submission
+from notebook_edits import Edit, Mutant, Submission, add_code_cell, find_cell, replace_answer, write_submission
 
 ASSIGNMENT = "ps1_mdp_review"
 
@@ -127,14 +127,6 @@ class QLearning(EpsilonGreedyAgent):
         self.set_q_value(state, action, old - self.learning_rate * (old - reward - self.discount * future))
 '''
 
-
-def replace_answer(grade_id: str, source: str):
-    def edit(notebook):
-        from notebook_edits import find_cell
-
-        find_cell(notebook, grade_id).source = source
-
-    return edit
 
 
 # A correct agent written another way: Nested dicts behind the accessors, other loops and other random calls.

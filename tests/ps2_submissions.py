@@ -3,7 +3,7 @@ bugs (mutants), and a correct agent written another way."""
 
 from __future__ import annotations
 
-from notebook_edits import Edit, Mutant, Submission, find_cell
+from notebook_edits import Edit, Mutant, Submission, replace_answer
 
 ASSIGNMENT = "ps2_function_approximation"
 ALL_PARTS = ("epsilon_greedy", "update", "learning")
@@ -100,12 +100,6 @@ class ParameterizedQLearning(EpsilonGreedyQ):
         self.optimizer.step()
 '''
 
-
-def replace_answer(grade_id: str, source: str):
-    def edit(notebook):
-        find_cell(notebook, grade_id).source = source
-
-    return edit
 
 
 # A correct agent written another way: A batched forward pass, other random calls, the target from .item(), the loss from torch.nn.functional.

@@ -4,7 +4,7 @@ another way."""
 
 from __future__ import annotations
 
-from notebook_edits import Edit, Mutant, Submission, find_cell
+from notebook_edits import Edit, Mutant, Submission, replace_answer
 
 ASSIGNMENT = "ps3_policy_gradient"
 ANSWER = "answer_reinforce"
@@ -112,12 +112,6 @@ VARIANT_REINFORCE = '''class Reinforce(LinearSoftmaxAgent):
             self.rewards.clear()
 '''
 
-
-def replace_answer(grade_id: str, source: str):
-    def edit(notebook):
-        find_cell(notebook, grade_id).source = source
-
-    return edit
 
 
 # A correct agent written another way: Masked logits and log_softmax, torch.multinomial, the utility accumulated backwards, other buffers.

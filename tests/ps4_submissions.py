@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from notebook_edits import Edit, Mutant, Submission, find_cell
+from notebook_edits import Edit, Mutant, Submission, replace_answer
 
 ASSIGNMENT = "ps4_control_variates"
 
@@ -191,12 +191,6 @@ VARIANT_AC = '''class ActorCritic(SoftmaxPolicy):
         self.value_optimizer.step()
 '''
 
-
-def replace_answer(grade_id: str, source: str):
-    def edit(notebook):
-        find_cell(notebook, grade_id).source = source
-
-    return edit
 
 
 # A correct agent written another way: rng.choices and numpy for the estimators, masked logits and inverse-CDF sampling for the policy,
