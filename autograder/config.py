@@ -22,6 +22,18 @@ ASSIGNMENTS = {
     "ps4_control_variates": "autograder.hidden.ps4_control_variates",
 }
 
+# What a worker imports before the student's code runs (so that the import time is not
+# the student's): its zygote imports these once, and every worker forked from it has
+# them. The first assignment works with tables and needs no torch, a second of imports.
+TABLES_PRELOAD = ("numpy", "matplotlib.pyplot", "rlcourse")
+TORCH_PRELOAD = ("numpy", "torch", "matplotlib.pyplot", "rlcourse")
+WORKER_PRELOAD = {
+    "ps1_mdp_review": TABLES_PRELOAD,
+    "ps2_function_approximation": TORCH_PRELOAD,
+    "ps3_policy_gradient": TORCH_PRELOAD,
+    "ps4_control_variates": TORCH_PRELOAD,
+}
+
 
 def source_notebook(assignment: str) -> Path:
     """The instructor's source notebook of `assignment` (solutions and hidden tests)."""

@@ -39,6 +39,7 @@ class AssignmentKit:
     assignment: Assignment
     parts: dict[str, Part]
     reference_program: Program
+    preload: tuple[str, ...]  # what its workers import before any student code runs
 
     @classmethod
     def load(cls, name: str) -> "AssignmentKit":
@@ -53,7 +54,7 @@ class AssignmentKit:
                 f"{name}: the source notebook's graded cells {graded} and the hidden tests' parts "
                 f"{sorted(parts)} disagree on {unknown}"
             )
-        return cls(name, assignment, parts, build_program(assignment, source))
+        return cls(name, assignment, parts, build_program(assignment, source), config.WORKER_PRELOAD[name])
 
 
 class Grader:
@@ -96,7 +97,8 @@ class Grader:
 
     def _launch(self, name: str) -> Worker:
         self._check_not_stopped()
-        worker = Worker(self.limits, protected_paths=self.protected_paths, seed=self.seed, name=name, cpu=self.cpu)
+        worker = Worker(self.limits, protected_paths=self.protected_paths, seed=self.seed, name=name,
+                        preload=self.kit.preload, cpu=self.cpu)
         try:
             # The new process imports its libraries on any CPU (on this grader's own it
             # would hold up the student being graded), then moves to `cpu` itself.

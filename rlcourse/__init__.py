@@ -6,7 +6,6 @@ plots). The learning algorithms are what the exercises ask you to write.
 """
 
 from .dynamic_programming import Values, greedy_policy, policy_evaluation, q_value, value_iteration
-from .features import one_hot, state_action_indicator, state_indicator
 from .mdp import MDP, FlakyTramMDP, Step
 from .rl import FixedPolicy, RandomPolicy, RLAlgorithm
 from .simulate import Simulation, Transition, simulate
@@ -18,3 +17,17 @@ __all__ = [
     "Simulation", "Transition", "simulate",
     "one_hot", "state_indicator", "state_action_indicator",
 ]
+
+
+# The features are torch tensors, and torch takes a second or more to import: it is
+# imported when a feature function is first asked for, so code that works with tables
+# only (the first assignment, the grader's tabular tests) never waits for it.
+_FEATURES = ("one_hot", "state_indicator", "state_action_indicator")
+
+
+def __getattr__(name: str):
+    if name in _FEATURES:
+        from . import features
+
+        return getattr(features, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,5 +1,8 @@
 """Indicator features: one_hot, phi(s) and phi(s, a) as torch vectors."""
 
+import subprocess
+import sys
+
 import pytest
 import torch
 
@@ -85,3 +88,21 @@ def test_unknown_action():
     with pytest.raises(ValueError) as error:
         state_action_indicator(1, "fly", TRAM.states(), ACTIONS)
     assert str(error.value) == "action 'fly' is not one of ['walk', 'tram']"
+
+
+def test_torch_is_imported_only_when_a_feature_is_asked_for():
+    """`import rlcourse` leaves torch alone (tabular code never waits for its import);
+    asking for a feature function imports it, and an unknown name is still an error."""
+    script = (
+        "import sys, rlcourse\n"
+        "assert 'torch' not in sys.modules, 'import rlcourse imported torch'\n"
+        "from rlcourse import state_indicator\n"
+        "assert 'torch' in sys.modules and state_indicator(2, [1, 2]).tolist() == [0.0, 1.0]\n"
+        "try:\n"
+        "    rlcourse.no_such_name\n"
+        "except AttributeError as error:\n"
+        "    print(error)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "has no attribute 'no_such_name'" in done.stdout

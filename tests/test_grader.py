@@ -7,6 +7,8 @@ Each assignment's submissions (its mutants, its variant) are in tests/<psN>_subm
 
 from __future__ import annotations
 
+import ast
+import sys
 import time
 
 import pytest
@@ -114,6 +116,24 @@ def test_regrading_gives_the_same_verdicts(grader_for, tmp_path, case):
     first = grader.grade("again", path, parts=case.REGRADE_PARTS)
     second = grader.grade("again", path, parts=case.REGRADE_PARTS)
     assert first.to_json() == second.to_json()
+
+
+@by_assignment(CASES)
+def test_workers_have_every_library_the_reference_imports_before_it_runs(case):
+    """Each library the assignment's program imports (outside the standard library) is
+    one its workers preload, so no student is charged its import time; the first
+    assignment's workers do without torch."""
+    kit = AssignmentKit.load(case.ASSIGNMENT)
+    imported = set()
+    for cell in kit.reference_program.cells:
+        for node in ast.walk(ast.parse(cell)):
+            if isinstance(node, ast.Import):
+                imported |= {alias.name.split(".")[0] for alias in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                imported.add(node.module.split(".")[0])
+    preloaded = {name.split(".")[0] for name in kit.preload}
+    assert imported - set(sys.stdlib_module_names) <= preloaded, f"{case.ASSIGNMENT} imports {sorted(imported)}"
+    assert ("torch" in kit.preload) == ("torch" in imported)
 
 
 def test_the_gradient_through_the_target_is_named_in_the_feedback(grader_for, tmp_path):
