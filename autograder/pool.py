@@ -16,8 +16,9 @@ result is recorded the moment it arrives, and an interrupt loses none of them.
 
 The processes are forked from the parent (the assignment kit, with its hidden tests and
 the reference's program, is loaded once, before), and run only the grader's own code: the
-students' code runs in their sandboxed workers. Each takes the zygote the parent started
-for it with `sandbox.start_zygotes`, if it did (else it starts its own). A process that
+students' code runs in their sandboxed workers, forked by the zygote that the parent
+started for them all with `sandbox.start_zygotes`, each process on a socket of its own
+(without one started ahead, each process starts its own zygote). A process that
 is told to stop (the parent's interrupt, or its exit) first closes its workers, so none
 is left behind.
 """
@@ -55,7 +56,7 @@ def _serve(connection: Connection, index: int, kit: AssignmentKit, cpu: int, opt
     the process ends. An interrupt is the parent's to handle (it tells the process to stop).
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    sandbox.adopt_zygote(index)  # if the parent started one ahead for this process
+    sandbox.adopt_zygote(index)  # if the parent started one ahead for the processes
     grader = None
     try:
         signal.signal(signal.SIGTERM, _raise_stopped)
@@ -82,6 +83,7 @@ def _serve(connection: Connection, index: int, kit: AssignmentKit, cpu: int, opt
                 if grader is not None:
                     grader.stop()
                     grader.close()
+                sandbox.close_zygotes()  # one it started itself is waited for, and its folder removed
                 break
             except _Stopped:
                 continue
@@ -100,7 +102,7 @@ class GradingPool:
         self._processes: list[multiprocessing.Process] = []
         self._connections: list[Connection] = []
         self._busy: dict[Connection, object] = {}  # connection -> the submission it grades
-        self._zygotes: list = []  # started ahead by sandbox.start_zygotes, one per process
+        self._zygotes: list = []  # started ahead by sandbox.start_zygotes, for these processes
 
     def __enter__(self) -> GradingPool:
         cpus = sorted(os.sched_getaffinity(0))
@@ -140,9 +142,11 @@ class GradingPool:
                     raise GraderError(f"a grading process ended while grading {submission.student_id}") from None
                 if kind == "grader_error":
                     raise GraderError(payload)
-                yield submission, payload
+                # The next submission goes out first: the process grades it while the
+                # caller records this result.
                 if waiting:
                     busy[connection] = self._send(connection, waiting.popleft())
+                yield submission, payload
 
     @staticmethod
     def _send(connection: Connection, submission):

@@ -3,9 +3,10 @@
 A `Worker` is a fresh process that runs a submission's code cells and then answers the
 grader's requests ("build class X", "call method m", ...) with plain data (protocol.py).
 Its own code is worker_main.py, run as a standalone script, because the sandbox hides
-the autograder folder from the student. Workers are forked by a *zygote*, one process per
-grader process that has imported numpy, torch and matplotlib once (see worker_main.py),
-so a new worker costs milliseconds rather than seconds of imports.
+the autograder folder from the student. Workers are forked by a *zygote*, a process that
+has imported numpy, matplotlib and torch (or what the assignment needs) once, serving
+every grading process of the command on a socket of its own (see worker_main.py), so a
+new worker costs milliseconds rather than seconds of imports.
 
 As root, the worker gets new mount, network, IPC and pid namespaces (as `unshare --mount
 --net --pid --ipc --fork --kill-child --mount-proc` would give): a private view of the
@@ -53,13 +54,13 @@ from pathlib import Path
 from typing import Any
 
 from . import protocol
-from .config import AUTOGRADER_DIR, COURSE_DIR, REPO_ROOT, SOLUTIONS_DIR
+from .config import AUTOGRADER_DIR, COURSE_DIR, REPO_ROOT, SOLUTIONS_DIR, TORCH_PRELOAD
 
 KiB, MiB, GiB = 1024, 1024**2, 1024**3
 
 WORKER_SCRIPT = Path(__file__).with_name("worker_main.py")
 PROTOCOL_SCRIPT = Path(__file__).with_name("protocol.py")
-PRELOAD = ("numpy", "torch", "matplotlib.pyplot", "rlcourse")
+PRELOAD = TORCH_PRELOAD  # unless told otherwise (see config.WORKER_PRELOAD)
 UID_RANGE = range(61000, 62000)
 SAFE_PATH = "/usr/local/bin:/usr/bin:/bin"
 FILE_CHUNK_BYTES = 2 * MiB  # base64 makes it 2.7 MB: well under protocol.MAX_MESSAGE_BYTES
@@ -383,27 +384,33 @@ class _Spawned:
 
 
 class _Zygote:
-    """The process that forks every worker of this grader process (worker_main.py's
-    `serve_zygote`): it has imported the libraries in `preload` once, so a new worker
-    costs a fork instead of seconds of imports. It runs only the worker script's own
-    code, never a student's, and ends when every copy of its socket is closed (when the
-    grader process that uses it closes it, or exits)."""
+    """The process that forks every worker (worker_main.py's `serve_zygote`): it has
+    imported the libraries in `preload` once, so a new worker costs a fork instead of
+    seconds of imports. It runs only the worker script's own code, never a student's.
 
-    def __init__(self, preload: tuple[str, ...]):
-        ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    It serves `connections` processes, each on a socket of its own: the process that
+    starts it, or the grading processes about to be forked from it (each keeps its own
+    socket with `keep_only`). It ends when every copy of every socket is closed (when the
+    processes that use it close them, or exit)."""
+
+    def __init__(self, preload: tuple[str, ...], connections: int = 1):
+        pairs = [socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET) for _ in range(connections)]
+        theirs = [far.fileno() for _, far in pairs]
         self.preload = preload
         self.home = tempfile.mkdtemp(prefix="sandbox-zygote-")  # matplotlib's settings and font cache
-        settings = {"fd": theirs.fileno(), "preload": list(preload)}
+        settings = {"fds": theirs, "preload": list(preload)}
         try:
             self.popen = subprocess.Popen(
                 [sys.executable, "-I", "-B", "-c", WORKER_SCRIPT.read_text(), "--zygote", json.dumps(settings)],
-                stdin=subprocess.DEVNULL, pass_fds=[theirs.fileno()], cwd="/", start_new_session=True,
+                stdin=subprocess.DEVNULL, pass_fds=theirs, cwd="/", start_new_session=True,
                 env={**CLEAN_ENVIRONMENT, "HOME": self.home, "TMPDIR": self.home})
         finally:
-            theirs.close()
-        self.socket = ours
+            for _, far in pairs:
+                far.close()
+        self.sockets = [ours for ours, _ in pairs]
+        self.socket = self.sockets[0]  # the one this process asks on
         self.pidfd = os.pidfd_open(self.popen.pid)  # tells its end in any process, not only its parent's
-        self.starter = self.owner = os.getpid()  # a forked grader process uses its own (see adopt_zygote)
+        self.starter = self.owner = os.getpid()  # a forked grading process uses its own (see keep_only)
         self.lock = threading.Lock()
 
     @property
@@ -426,15 +433,29 @@ class _Zygote:
             raise SandboxError("the worker factory (zygote) ended; see the messages above")
         return _Spawned(json.loads(answer)["pid"], pidfds[0])
 
+    def keep_only(self, index: int) -> None:
+        """In a forked grading process: ask on socket `index` from now on, and close the
+        copies of the others (they belong to the other grading processes)."""
+        self.owner = os.getpid()
+        self.socket = self.sockets[index]
+        for number, other in enumerate(self.sockets):
+            if number != index:
+                other.close()
+        self.sockets = [self.socket]
+
     def let_go(self) -> None:
-        """Close this process's copy of the socket (the zygote serves another process)."""
-        self.socket.close()
-        os.close(self.pidfd)
+        """Close this process's copies of the sockets (other processes use the zygote)."""
+        for each in self.sockets:
+            each.close()
 
     def close(self) -> None:
-        """Close the socket (the zygote then ends) and wait until it has."""
-        self.socket.close()
-        self.await_end()
+        """Close this process's sockets; where this process started the zygote, also wait
+        until it has ended (it ends once every process it serves has closed its socket)."""
+        self.let_go()
+        if self.starter == os.getpid():
+            self.await_end()
+        else:
+            os.close(self.pidfd)
 
     def await_end(self) -> None:
         """Wait (up to 10 s, then kill) until the zygote has ended; reap it and remove its
@@ -464,47 +485,52 @@ def _zygote(preload: tuple[str, ...]) -> _Zygote:
 
 
 def start_zygotes(count: int, preload=PRELOAD) -> None:
-    """Start `count` zygotes now, one for each grading process this process is about to
-    fork (each takes its own with adopt_zygote): their imports, seconds of CPU, then run
-    while this process imports the grader."""
+    """Start a zygote now for the `count` grading processes this process is about to
+    fork (each takes its own socket with adopt_zygote): its imports, a second or more of
+    CPU, then run while this process imports the grader, and only once for them all."""
     with _zygotes_lock:
-        _started_ahead.extend(_Zygote(tuple(preload)) for _ in range(count))
+        _started_ahead.append(_Zygote(tuple(preload), connections=count))
 
 
 def adopt_zygote(index: int) -> None:
-    """In a forked grading process: make zygote `index` of start_zygotes this process's
-    own, and close the copies of the others (they serve the other processes)."""
+    """In forked grading process number `index`: use the zygote of start_zygotes, on the
+    socket kept for this process."""
     with _zygotes_lock:
-        for number, zygote in enumerate(_started_ahead):
-            if number == index:
-                zygote.owner = os.getpid()
+        for zygote in _started_ahead:
+            if index < len(zygote.sockets):
+                zygote.keep_only(index)
                 _zygotes[zygote.preload] = zygote
-            else:
-                zygote.let_go()
+            else:  # started for fewer processes: this one starts its own on first use
+                zygote.close()
         _started_ahead.clear()
 
 
 def release_zygotes() -> list[_Zygote]:
-    """In the process that forked the grading processes: close its copies of the zygotes
-    started ahead and return them, for `wait_for_zygotes` once the processes are gone."""
+    """In the process that forked the grading processes: close its copies of the sockets
+    of the zygotes started ahead and return them, for `wait_for_zygotes` once the
+    processes are gone."""
     with _zygotes_lock:
         released, _started_ahead[:] = list(_started_ahead), []
     for zygote in released:
-        zygote.socket.close()
+        zygote.let_go()
     return released
 
 
 def wait_for_zygotes(zygotes: list[_Zygote]) -> None:
-    """Reap released zygotes: each ends once the grading process that used it is gone."""
+    """Reap released zygotes: each ends once the grading processes that used it are gone."""
     for zygote in zygotes:
         zygote.await_end()
 
 
 @atexit.register
-def _close_zygotes() -> None:
-    for zygote in _zygotes.values():
-        if zygote.owner == os.getpid():
-            zygote.close()
+def close_zygotes() -> None:
+    """End this process's zygotes (also those started ahead but never handed to a
+    grading process); it runs at exit, and may run before."""
+    with _zygotes_lock:
+        ours = [zygote for zygote in _zygotes.values() if zygote.owner == os.getpid()]
+        _zygotes.clear()
+    for zygote in ours:
+        zygote.close()
     wait_for_zygotes(release_zygotes())  # started ahead but never handed to a grading process
 
 

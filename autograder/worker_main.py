@@ -2,18 +2,19 @@
 
 This file is a standalone script. It must not import the autograder package: that folder
 is exactly what the sandbox hides from the student. The grader (autograder/sandbox.py)
-reads its source, and protocol.py's, *before* any isolation and starts it once per grader
-process as the *zygote*:
+reads its source, and protocol.py's, *before* any isolation and starts it as the
+*zygote*, one process for all the grading processes of a command:
 
     python -I -B -c <this source> --zygote <settings JSON>
 
-The zygote imports the heavy libraries (numpy, torch, matplotlib, rlcourse) once, as the
-grader's user, runs no student code ever, and forks one process per worker the grader
-asks for, on a socket that also carries the worker's pipes. A fork costs milliseconds
-where importing torch costs seconds of CPU. The forked process (like `unshare --fork`)
-leaves the grader's session, enters new mount, network, IPC and pid namespaces and forks
-again; that child is pid 1 of the new pid namespace, mounts its own /proc, and goes on
-as below. The encoding comes as protocol.py's source in the worker's config and is loaded
+The zygote imports the heavy libraries (numpy, matplotlib, rlcourse, and torch for the
+assignments that use it) once, as the grader's user, runs no student code ever, and
+forks one process per worker a grading process asks for, on a socket of that process's
+own that also carries the worker's pipes. A fork costs milliseconds where importing
+torch costs seconds of CPU. The forked process (like `unshare --fork`) leaves the
+grader's session, enters new mount, network, IPC and pid namespaces and forks again;
+that child is pid 1 of the new pid namespace, mounts its own /proc, and goes on as
+below. The encoding comes as protocol.py's source in the worker's config and is loaded
 as a module, so grader and worker share one copy of it.
 
 What happens, in order:
@@ -26,9 +27,10 @@ What happens, in order:
    ends, writes how it ended (exit code or signal, CPU time, peak memory) on the status
    pipe. When it exits the kernel kills everything left in the pid namespace.
 3. confine the child: resource limits, no_new_privs, and an unprivileged uid/gid.
-4. preload numpy, torch (one thread) and rlcourse, so their import time is not charged
-   to the student; move to the grader's CPU, if it named one; cap what Python prints;
-   say hello with the facts of the isolation.
+4. preload the assignment's libraries (numpy, rlcourse, torch with one thread), so their
+   import time is not charged to the student (a forked worker has them already); move to
+   the grader's CPU, if it named one; cap what Python prints; say hello with the facts
+   of the isolation.
 5. run the program (the notebook's code cells, in one namespace, each cell's exception
    recorded and skipped), then answer requests until told to stop or the grader is gone.
 
@@ -101,39 +103,45 @@ def load_protocol(source):
 
 
 def serve_zygote(settings):
-    """Import the libraries, then fork a worker for each request on the control socket.
+    """Import the libraries, then fork a worker for each request on a control socket.
 
-    A request is one message: {"config": ..., "environment": ...} with four file
+    There is one control socket per grading process that this zygote serves (settings
+    "fds"). A request is one message: {"config": ..., "environment": ...} with four file
     descriptors attached (the worker's ends of the request, reply and status pipes, and
-    the write end of its output pipe). The answer is {"pid": ...} with a pidfd attached,
-    by which the grader watches and kills the new process. The zygote ends when the grader
-    closes the socket (or exits).
+    the write end of its output pipe). The answer, on the same socket, is {"pid": ...}
+    with a pidfd attached, by which the grader watches and kills the new process. A
+    socket that its grading process closes (or leaves behind, by exiting) is closed here;
+    the zygote ends when none is left.
     """
     preload(settings["preload"])
-    control = socket.socket(fileno=settings["fd"])
-    while True:
+    controls = [socket.socket(fileno=fd) for fd in settings["fds"]]
+    while controls:
         reap()
-        if not select.select([control], [], [], 1.0)[0]:
-            continue
-        try:
-            message, fds, _, _ = socket.recv_fds(control, 1 << 22, 4)
-        except OSError:
-            os._exit(0)
-        if not message:
-            os._exit(0)  # the grader is gone
-        pid = os.fork()
-        if pid == 0:
-            control.close()
-            spawned(json.loads(message), fds)
-        for fd in fds:
-            os.close(fd)
-        pidfd = os.pidfd_open(pid)  # before the next reap(), so the pid cannot be reused yet
-        try:
-            socket.send_fds(control, [json.dumps({"pid": pid}).encode()], [pidfd])
-        except OSError:
-            os._exit(0)
-        finally:
-            os.close(pidfd)
+        for control in select.select(controls, [], [], 1.0)[0]:
+            try:
+                message, fds, _, _ = socket.recv_fds(control, 1 << 22, 4)
+            except OSError:
+                message, fds = b"", []
+            if not message:  # its grading process is gone
+                control.close()
+                controls.remove(control)
+                continue
+            pid = os.fork()
+            if pid == 0:
+                for each in controls:
+                    each.close()
+                spawned(json.loads(message), fds)
+            for fd in fds:
+                os.close(fd)
+            pidfd = os.pidfd_open(pid)  # before the next reap(), so the pid cannot be reused yet
+            try:
+                socket.send_fds(control, [json.dumps({"pid": pid}).encode()], [pidfd])
+            except OSError:
+                control.close()
+                controls.remove(control)
+            finally:
+                os.close(pidfd)
+    os._exit(0)
 
 
 def reap():

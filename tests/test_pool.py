@@ -62,15 +62,16 @@ def children_of(pid: int) -> list[int]:
     return [int(child) for child in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
 
 
-def test_zygotes_started_ahead_serve_one_process_each_and_end_with_the_pool(kit):
-    """The command starts a zygote per grading process before it imports the grader:
-    each process forks its workers from its own one, and all of them end with the pool."""
-    sandbox.start_zygotes(2)
-    started = list(sandbox._started_ahead)
+def test_one_zygote_started_ahead_serves_every_process_and_ends_with_the_pool(kit):
+    """The command starts the zygote before it imports the grader, for all its grading
+    processes at once: each forks its workers from it, on a socket of its own, and the
+    zygote ends with the pool."""
+    sandbox.start_zygotes(2, kit.preload)
+    (zygote,) = sandbox._started_ahead
     stub = config.release_notebook(ASSIGNMENT)
     with GradingPool(kit, 2) as pool:
         results = list(pool.grade([submission("a", stub), submission("b", stub)]))
         assert len(results) == 2 and not sandbox._started_ahead
         # Each process keeps a reference and a spare worker alive between submissions.
-        assert all(len(children_of(zygote.popen.pid)) >= 2 for zygote in started)
-    assert all(zygote.popen.returncode is not None for zygote in started)
+        assert len(children_of(zygote.popen.pid)) >= 4
+    assert zygote.popen.returncode is not None
