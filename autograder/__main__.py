@@ -13,14 +13,21 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import sys
 from pathlib import Path
 
+# jsonschema (imported by nbformat and nbgrader) compiles a grammar for IRIs at import
+# when the optional rfc3987_syntax is installed: a second of this command's start-up, for
+# a string format that neither the notebook nor any other schema here checks.
+sys.modules.setdefault("rfc3987_syntax", None)
+
 from tqdm import tqdm
 
-# Only light modules here: the grader (torch) and the gradebook (nbgrader, nbformat) take
-# seconds to import, so `grade` imports them once its zygotes are importing theirs.
+# Only light modules here: the grader (nbformat, and torch for the later assignments) and
+# the gradebook (nbgrader) take seconds to import, so `grade` imports the grader once its
+# zygotes are importing theirs, and the gradebook once its grading processes are forked.
 from . import config, export, feedback, reports, sandbox
 from .results import report_json
 from .submissions import SubmissionPathError, open_submissions
@@ -80,21 +87,25 @@ def grade(args) -> int:
             print(f"no submissions of {args.assignment} found", file=sys.stderr)
             return 0
         processes = min(args.workers, len(submissions))
-        sandbox.start_zygotes(processes)  # their imports run while this process imports the grader
-        from . import gradebook
+        # Their imports run while this process imports the grader.
+        sandbox.start_zygotes(processes, config.WORKER_PRELOAD[args.assignment])
         from .grader import AssignmentKit, GraderError
         from .pool import GradingPool
 
         try:
             kit = AssignmentKit.load(args.assignment)
-            db_url = gradebook.db_url(args.course)
             protected = sorted({s.notebook.parent for s in submissions} | {args.course.resolve()})
             # Before the progress bar (its monitor thread must not be forked); the grading
-            # processes start their workers while the gradebook is made ready.
+            # processes start their workers while this process imports nbgrader and makes
+            # the gradebook ready (the grading processes need neither).
             with GradingPool(kit, processes, seed=args.seed, protected_paths=protected) as pool:
-                gradebook.ensure_assignment(args.assignment, args.assignment,
-                                            config.source_notebook(args.assignment), db_url)
-                results, interrupted = grade_all(pool, kit, submissions, args, db_url)
+                from . import gradebook
+
+                source = config.source_notebook(args.assignment)
+                db_url = gradebook.db_url(args.course)
+                gradebook.ensure_assignment(args.assignment, args.assignment, source, db_url)
+                with gradebook.Recorder(db_url, assignment=kit.name, notebook=kit.name, source=source) as recorder:
+                    results, interrupted = grade_all(pool, kit, submissions, args, recorder)
         except GraderError as error:
             print(f"grader error (nothing was scored for the affected submission): {error}", file=sys.stderr)
             return 1
@@ -108,17 +119,15 @@ def grade(args) -> int:
     return 0
 
 
-def grade_all(pool, kit, submissions, args, db_url):
+def grade_all(pool, kit, submissions, args, recorder):
     """Grade every submission on the pool's grading processes. Each finished student is
-    written at once (gradebook, feedback, report), so an interrupt keeps them all."""
-    from . import gradebook
-
+    written at once (gradebook, by `recorder`; feedback, report), so an interrupt keeps
+    them all."""
     results = []
     bar = tqdm(total=len(submissions), desc=f"grading {kit.name}", unit="student")
     try:
         for submission, result in pool.grade(submissions):
-            gradebook.record(result, assignment=kit.name, notebook=kit.name,
-                             source=config.source_notebook(kit.name), db_url=db_url)
+            recorder.record(result)
             feedback.write_feedback(result, kit.name, args.course)
             keep_autograded_copy(submission, kit.name, args.course)
             reports.update(args.course, kit.name, [result])
@@ -201,5 +210,15 @@ def write_bundle(args) -> int:
     return 0
 
 
+def leave(status: int) -> None:
+    """End the command now: everything is written and every process of the grader has
+    ended, so the interpreter's own tear-down (freeing torch's and nbgrader's modules, up
+    to a second and a half) is skipped. The grader's own exit handler runs first."""
+    sandbox.close_zygotes()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    leave(main())

@@ -22,9 +22,10 @@ grade is flagged as needing manual grading so that the instructor reviews it.
 formgrader lists these scores as they are; to open one submission it also reads the
 notebook in `<course>/autograded/<id>/<assignment>/`, which this module does not write.
 
-Concurrency: every call opens its own connection and closes it. Calls in one process
-(grader threads) take a lock per database, so they never race SQLite's single writer;
-other processes (formgrader, a second grader) are waited for with SQLite's busy timeout.
+Concurrency: every call opens its own connection and closes it (a `Recorder` keeps one
+for a run, holding no transaction between students). Writes in one process take a lock
+per database, so they never race SQLite's single writer; other processes (formgrader, a
+second grader) are waited for with SQLite's busy timeout.
 """
 
 from __future__ import annotations
@@ -152,11 +153,46 @@ def record(
     source: the instructor's source notebook; the assignment is created from it if the
         gradebook does not have it yet (see `ensure_assignment`).
     """
-    with _writing(db_url):
-        if not _has_notebook(db_url, course_id, assignment, notebook):
-            ensure_assignment(assignment, notebook, source, db_url, course_id=course_id)
-        with _open(db_url, course_id) as gb:
-            nb = gb.find_notebook(notebook, assignment)
+    with Recorder(db_url, assignment=assignment, notebook=notebook, source=source, course_id=course_id) as recorder:
+        recorder.record(result)
+
+
+class Recorder:
+    """Records many students of one notebook on one connection: `record` for each.
+
+    Opening nbgrader's Gradebook checks every table, and a new connection compiles every
+    query again, which made up most of the 50 ms that recording one student took; a
+    grading run opens the gradebook once and records each student as it is graded, each
+    in a transaction of its own (see `record`, which this is for many students).
+    """
+
+    def __init__(self, db_url: str, *, assignment: str, notebook: str, source: Path,
+                 course_id: str = DEFAULT_COURSE_ID):
+        self.db_url = db_url
+        self.assignment, self.notebook, self.source, self.course_id = assignment, notebook, source, course_id
+        self._gradebook: Gradebook | None = None
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self._gradebook is not None:
+            self._gradebook.close()
+            self._gradebook = None
+
+    def record(self, result: StudentResult) -> None:
+        """Write `result` as the student's autograded scores, in one transaction (see `record`)."""
+        with _writing(self.db_url):
+            if self._gradebook is None:
+                if not _has_notebook(self.db_url, self.course_id, self.assignment, self.notebook):
+                    ensure_assignment(self.assignment, self.notebook, self.source, self.db_url,
+                                      course_id=self.course_id)
+                self._gradebook = _connect(self.db_url, self.course_id)
+            gb = self._gradebook
+            nb = gb.find_notebook(self.notebook, self.assignment)
             parts = {} if result.failure else result.parts
             _check_parts(parts, nb)
             try:
@@ -278,15 +314,20 @@ def _writing(db_url: str) -> Iterator[None]:
 @contextmanager
 def _open(db_url: str, course_id: str) -> Iterator[Gradebook]:
     """A gradebook on a connection of its own, closed afterwards."""
-    path = _sqlite_path(db_url)
-    if path is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    _create_if_missing(db_url)
-    gb = Gradebook(_with_busy_timeout(db_url), course_id=course_id)
+    gb = _connect(db_url, course_id)
     try:
         yield gb
     finally:
         gb.close()
+
+
+def _connect(db_url: str, course_id: str) -> Gradebook:
+    """A gradebook on a connection of its own (created if missing); the caller closes it."""
+    path = _sqlite_path(db_url)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    _create_if_missing(db_url)
+    return Gradebook(_with_busy_timeout(db_url), course_id=course_id)
 
 
 def _create_if_missing(db_url: str) -> None:

@@ -272,6 +272,36 @@ def test_interrupt_leaves_every_student_whole(source, db, monkeypatch, where):
     assert auto_scores(db, "bob")["q1"] == (3.0, False)
 
 
+def test_a_recorder_writes_each_student_on_one_connection(source, db, monkeypatch):
+    """A Recorder (one connection for a grading run) commits each student as it is
+    recorded (another connection sees it at once), sees what formgrader changed between
+    two students (a manual score), and an interrupt in one student leaves that student
+    absent and the recorder usable."""
+    with gradebook.Recorder(db, assignment=A, notebook=A, source=source) as recorder:
+        recorder.record(result("alice", 3, 2))
+        assert auto_scores(db, "alice")["q1"] == (3.0, False)
+        with Gradebook(db) as gb:
+            gb.find_grade("q2", A, A, "alice").manual_score = 1.0
+            gb.db.commit()
+        recorder.record(result("alice", 3, 0))
+        with Gradebook(db) as gb:
+            grade = gb.find_grade("q2", A, A, "alice")
+            assert (grade.auto_score, grade.manual_score, grade.needs_manual_grade) == (0.0, 1.0, True)
+
+        real = gradebook._write_student
+
+        def interrupted(*args):
+            real(*args)
+            raise KeyboardInterrupt
+        monkeypatch.setattr(gradebook, "_write_student", interrupted)
+        with pytest.raises(KeyboardInterrupt):
+            recorder.record(result("carol", 3, 2))
+        monkeypatch.undo()
+        recorder.record(result("bob", 1, 1))
+    assert gradebook.students(db) == ["alice", "bob"]
+    assert row_counts(db) == {"Student": 2, "SubmittedAssignment": 2, "Grade": 6}
+
+
 def test_concurrent_record_from_threads(source, db):
     """Threads recording at once (many students, and the same student over and over)
     all succeed and leave exactly one correct set of rows per student."""
