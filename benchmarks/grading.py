@@ -417,8 +417,10 @@ def shorten(text: str, limit: int = 400) -> str:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--submissions", type=positive_int, default=12,
-                        help="how many submissions, correct, wrong and stub in turn (default 12)")
+    # A small class: with fewer, the start-up that every command pays once (Python and its
+    # imports, the reference's answers) is a large part of the shorter runs.
+    parser.add_argument("--submissions", type=positive_int, default=24,
+                        help="how many submissions, correct, wrong and stub in turn (default 24)")
     parser.add_argument("--repeats", type=positive_int, default=1,
                         help="time each grader this many times and take the median (default 1)")
     parser.add_argument("--keep", action="store_true", help="keep the temporary folder (logs, courses) and say where")
