@@ -192,14 +192,14 @@ class Recorder:
                                       course_id=self.course_id)
                 self._gradebook = _connect(self.db_url, self.course_id)
             gb = self._gradebook
-            nb = gb.find_notebook(self.notebook, self.assignment)
-            parts = {} if result.failure else result.parts
-            _check_parts(parts, nb)
             try:
+                nb = gb.find_notebook(self.notebook, self.assignment)
+                parts = {} if result.failure else result.parts
+                _check_parts(parts, nb)
                 _write_student(gb.db, result.student_id, nb, parts)
                 gb.db.commit()
-            except BaseException:  # KeyboardInterrupt too: nothing of this student is kept
-                gb.db.rollback()
+            except BaseException:  # KeyboardInterrupt too: nothing of this student is kept,
+                gb.db.rollback()  # and the connection holds no lock until the next student
                 raise
 
 

@@ -275,8 +275,8 @@ def test_interrupt_leaves_every_student_whole(source, db, monkeypatch, where):
 def test_a_recorder_writes_each_student_on_one_connection(source, db, monkeypatch):
     """A Recorder (one connection for a grading run) commits each student as it is
     recorded (another connection sees it at once), sees what formgrader changed between
-    two students (a manual score), and an interrupt in one student leaves that student
-    absent and the recorder usable."""
+    two students (a manual score); an interrupt in one student, or scores it refuses,
+    leave that student absent, no lock held, and the recorder usable."""
     with gradebook.Recorder(db, assignment=A, notebook=A, source=source) as recorder:
         recorder.record(result("alice", 3, 2))
         assert auto_scores(db, "alice")["q1"] == (3.0, False)
@@ -297,6 +297,13 @@ def test_a_recorder_writes_each_student_on_one_connection(source, db, monkeypatc
         with pytest.raises(KeyboardInterrupt):
             recorder.record(result("carol", 3, 2))
         monkeypatch.undo()
+        unknown = StudentResult("dave", parts={"q9": PartResult("q9", 1, 1, "passed")})
+        with pytest.raises(GradebookError, match="parts q9 are not grade cells"):
+            recorder.record(unknown)
+        other = sqlite3.connect(gradebook._sqlite_path(db), timeout=0, isolation_level=None)
+        other.execute("BEGIN IMMEDIATE")  # the recorder holds no lock after a refusal
+        other.execute("ROLLBACK")
+        other.close()
         recorder.record(result("bob", 1, 1))
     assert gradebook.students(db) == ["alice", "bob"]
     assert row_counts(db) == {"Student": 2, "SubmittedAssignment": 2, "Grade": 6}
