@@ -25,9 +25,9 @@ ratios measured side by side mean anything. It also prints the score each grader
 each submission and says where they disagree (exit status 1 if they do).
 
 Each time is the whole command, process start-up included. So that start-up does not
-hide the throughput of grading itself, it then does the same on a second course of 2N
-submissions and prints what the N more cost each command (the time on 2N less the time
-on N) and those ratios. Nothing is written into the repository; the temporary folder is
+hide the throughput of grading itself, it first does the same on a course of N/2
+submissions, and prints what the N/2 more cost each command (the time on N less the
+time on N/2) and those ratios. Nothing is written into the repository; the temporary folder is
 removed at the end unless --keep is given.
 """
 
@@ -301,13 +301,14 @@ def print_times(measurements: list[Measurement], count: int, repeats: int) -> No
     print(f"throughput ratio, this grader (2 workers) / plain nbgrader:  {plain.median / two.median:.2f}")
 
 
-def print_marginal(small: list[Measurement], large: list[Measurement], count: int) -> None:
-    """What `count` more submissions cost each command: the time of the large course less
-    the small one's. Start-up (imports, the first submission's reference answers) cancels
-    out, so these ratios are the throughput of grading itself."""
+def print_marginal(small: list[Measurement], large: list[Measurement], fewer: int, more: int) -> None:
+    """What the `more - fewer` extra submissions of the large course cost each command:
+    its time less the small course's. Start-up (imports, the first submission's reference
+    answers) cancels out, so these ratios are the throughput of grading itself."""
+    count = more - fewer
     extra = [big.median - little.median for little, big in zip(small, large)]
     print()
-    print(f"each command on {2 * count} submissions less on {count}: the cost of {count} more, start-up left out")
+    print(f"each command on {more} submissions less on {fewer}: the cost of {count} more, start-up left out")
     width = max(len(m.label) for m in small)
     print(f"{'':<{width}}  {'seconds':>8}  {'s/submission':>12}")
     for measurement, seconds in zip(small, extra):
@@ -419,12 +420,15 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     # A small class: with fewer, the start-up that every command pays once (Python and its
     # imports, the reference's answers) is a large part of the shorter runs.
-    parser.add_argument("--submissions", type=positive_int, default=24,
-                        help="how many submissions, correct, wrong and stub in turn (default 24)")
+    parser.add_argument("--submissions", type=positive_int, default=48,
+                        help="how many submissions, correct, wrong and stub in turn (default 48); "
+                             "a course of half as many is graded too")
     parser.add_argument("--repeats", type=positive_int, default=1,
                         help="time each grader this many times and take the median (default 1)")
     parser.add_argument("--keep", action="store_true", help="keep the temporary folder (logs, courses) and say where")
     args = parser.parse_args(argv)
+    if args.submissions < 2:
+        parser.error("--submissions: at least 2 (a course of half as many is graded too)")
 
     try:
         import nbformat  # noqa: F401
@@ -437,15 +441,15 @@ def main(argv=None) -> int:
 
     tmp = Path(tempfile.mkdtemp(prefix="grading-benchmark-"))
     students: list[Student] = []
-    more: list[Student] = []
+    fewer: list[Student] = []
     try:
+        smaller = measure(args, tmp, args.submissions // 2, fewer)
         measurements = measure(args, tmp, args.submissions, students)
-        larger = measure(args, tmp, 2 * args.submissions, more)
         print_times(measurements, len(students), args.repeats)
-        print_marginal(measurements, larger, args.submissions)
+        print_marginal(smaller, measurements, len(fewer), len(students))
         problems = print_scores(measurements, students)
-        print(f"and on the course of {len(more)} submissions:", end="")
-        problems += print_scores(larger, more, table=False)
+        print(f"and on the course of {len(fewer)} submissions:", end="")
+        problems += print_scores(smaller, fewer, table=False)
     except BenchmarkError as error:
         print(f"\nerror: {error}", file=sys.stderr)
         return 1
