@@ -240,25 +240,46 @@ def namespace_problem() -> str | None:
 # ---------------------------------------------------------------- uids
 
 _uid_lock = threading.Lock()
-_uids_taken: set[int] = set()
+# Each uid handed out is claimed by a Unix socket bound to an abstract name of its own
+# (UID_CLAIM): no other process, another grading process or another grader, can bind
+# that name while the socket is open, and the kernel frees it when this process ends.
+# A uid is claimed before any process runs as it, so a search of the running processes
+# alone would miss it.
+UID_CLAIM = "\0autograder-worker-uid-{uid}"
+_uid_claims: dict[int, socket.socket] = {}
 
 
 def _allocate_uid() -> int:
-    """An unprivileged uid no live worker (of any grader process) and no account uses."""
+    """An unprivileged uid that no live worker (of any grader process) and no account uses."""
     with _uid_lock:
-        busy = _uids_taken | _running_uids()
+        busy = _running_uids() | set(_uid_claims)
         start = os.getpid() * 7 % len(UID_RANGE)  # different grader processes start apart
         for offset in range(len(UID_RANGE)):
             uid = UID_RANGE[(start + offset) % len(UID_RANGE)]
             if uid not in busy and not _account_exists(uid):
-                _uids_taken.add(uid)
-                return uid
+                claim = _claim(uid)
+                if claim is not None:
+                    _uid_claims[uid] = claim
+                    return uid
     raise SandboxError(f"every uid in {UID_RANGE.start}-{UID_RANGE.stop - 1} is in use")
+
+
+def _claim(uid: int) -> socket.socket | None:
+    """The socket that claims `uid` for this process, or None if another process holds it."""
+    claim = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    try:
+        claim.bind(UID_CLAIM.format(uid=uid))
+    except OSError:
+        claim.close()
+        return None
+    return claim
 
 
 def _release_uid(uid) -> None:
     with _uid_lock:
-        _uids_taken.discard(uid)
+        claim = _uid_claims.pop(uid, None)
+    if claim is not None:
+        claim.close()
 
 
 def _account_exists(uid) -> bool:

@@ -16,6 +16,7 @@ import re
 import resource
 import signal
 import socket
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -642,6 +643,37 @@ def test_without_namespaces_the_worker_warns_and_says_so(monkeypatch):
             function(fallback, "run", "exec('while True: pass')", timeout=0.5)
     if fallback.uid is not None:
         assert processes_of(fallback.uid) == []
+
+
+def test_a_uid_handed_out_is_skipped_by_every_other_process(monkeypatch):
+    """A uid handed out to a worker is claimed across processes before any process runs
+    as it: another process (a second grading process, a second grader) looking for a free
+    uid passes over the uids this one holds, wherever its search starts, and may take
+    them once they are released. (Uids outside the workers' range, so that no other test's
+    workers are in the way.)"""
+    uids = range(62100, 62103)
+    if any(sandbox._account_exists(uid) for uid in uids):
+        pytest.skip("an account uses one of the test's uids")
+    monkeypatch.setattr(sandbox, "UID_RANGE", uids)
+    # The other process's search starts where this process's would: it must still skip them.
+    start = os.getpid() * 7 % len(uids)
+    held = [sandbox._allocate_uid(), sandbox._allocate_uid()]
+    assert held == [uids[start], uids[(start + 1) % len(uids)]]
+    free = uids[(start + 2) % len(uids)]
+    other = (f"import os; from autograder import sandbox; sandbox.UID_RANGE = range({uids.start}, {uids.stop}); "
+             f"os.getpid = lambda: {os.getpid()}\n"
+             "for _ in range(2):\n    print(sandbox._allocate_uid(), flush=True)")
+
+    def other_process_takes() -> tuple[list[int], str]:
+        done = subprocess.run([sys.executable, "-c", other], capture_output=True, text=True, timeout=60)
+        return [int(uid) for uid in done.stdout.split()], done.stderr
+
+    taken, error = other_process_takes()
+    assert taken == [free] and "every uid in 62100-62102 is in use" in error
+    sandbox._release_uid(held[0])
+    taken, error = other_process_takes()
+    assert taken == [held[0], free], error
+    sandbox._release_uid(held[1])
 
 
 def test_round_trip_is_fast(worker):
