@@ -84,6 +84,17 @@ def row_counts(db: str) -> dict[str, int]:
         return {table.__name__: gb.db.query(table).count() for table in (Student, SubmittedAssignment, Grade)}
 
 
+def interrupt_before_commit(monkeypatch) -> None:
+    """Make every recording raise KeyboardInterrupt once all of a student's rows are
+    written, before the commit (monkeypatch.undo() ends it)."""
+    real = gradebook._write_student
+
+    def interrupted(*args):
+        real(*args)
+        raise KeyboardInterrupt
+    monkeypatch.setattr(gradebook, "_write_student", interrupted)
+
+
 # --- the assignment --------------------------------------------------------------------
 
 def test_ensure_assignment_writes_what_generate_assignment_writes(source, db):
@@ -253,12 +264,7 @@ def test_interrupt_leaves_every_student_whole(source, db, monkeypatch, where):
             real(grade, part)
         monkeypatch.setattr(gradebook, "_set_grade", interrupted)
     else:
-        real = gradebook._write_student
-
-        def interrupted(*args):
-            real(*args)
-            raise KeyboardInterrupt
-        monkeypatch.setattr(gradebook, "_write_student", interrupted)
+        interrupt_before_commit(monkeypatch)
 
     with pytest.raises(KeyboardInterrupt):
         rec(result("bob", 3, 2), source, db)
@@ -288,12 +294,7 @@ def test_a_recorder_writes_each_student_on_one_connection(source, db, monkeypatc
             grade = gb.find_grade("q2", A, A, "alice")
             assert (grade.auto_score, grade.manual_score, grade.needs_manual_grade) == (0.0, 1.0, True)
 
-        real = gradebook._write_student
-
-        def interrupted(*args):
-            real(*args)
-            raise KeyboardInterrupt
-        monkeypatch.setattr(gradebook, "_write_student", interrupted)
+        interrupt_before_commit(monkeypatch)
         with pytest.raises(KeyboardInterrupt):
             recorder.record(result("carol", 3, 2))
         monkeypatch.undo()
