@@ -58,22 +58,20 @@ class AssignmentKit:
 
 
 class Grader:
-    """Grades submissions of one assignment, one at a time per instance (make one
-    per thread). It keeps a reference worker alive between submissions.
+    """Grades submissions of one assignment, one at a time per instance (a grading
+    process has one; see pool.py). It keeps a reference worker alive between submissions.
 
     part_seconds: when set, the time limit of every part, instead of each part's own
         `Part.seconds` (for tests that stage endless loops and would otherwise wait
         out the real limits); None keeps the parts' limits.
-    reference_memo: where the reference's answers are remembered; graders on several
-        threads pass the same dict, so the reference answers each question once per run.
     cpu: the CPU this grader's thread and its workers run on while it grades (None: any).
         Each hidden test talks to its workers in thousands of round trips; on one CPU a
         round trip costs microseconds, between two CPUs of a virtual machine far more.
-        Graders on several threads take one CPU each.
+        Grading processes take one CPU each.
     """
 
     def __init__(self, kit: AssignmentKit, *, seed: int = 0, limits: Limits = Limits(), protected_paths=(),
-                 part_seconds: float | None = None, reference_memo: dict | None = None, cpu: int | None = None):
+                 part_seconds: float | None = None, cpu: int | None = None):
         if part_seconds is not None and not part_seconds > 0:
             raise ValueError(f"part_seconds must be a positive number of seconds, not {part_seconds!r}")
         self.kit = kit
@@ -91,7 +89,7 @@ class Grader:
         self._stopped = False
         # What the reference computed, by the inputs it was given: every submission
         # asks the reference the same questions, so it answers each only once.
-        self._reference_memo: dict = {} if reference_memo is None else reference_memo
+        self._reference_memo: dict = {}
 
     # --- workers ---------------------------------------------------------------
 
