@@ -94,18 +94,19 @@ def grade(args) -> int:
 
         try:
             kit = AssignmentKit.load(args.assignment)
-            protected = sorted({s.notebook.parent for s in submissions} | {args.course.resolve()})
+            protected = protected_folders(submissions, args.course)
             # Before the progress bar (its monitor thread must not be forked); the grading
-            # processes start their workers while this process imports nbgrader and makes
-            # the gradebook ready (the grading processes need neither).
+            # processes start their workers, and grade their first submissions, while this
+            # process imports nbgrader and makes the gradebook ready (they need neither).
             with GradingPool(kit, processes, seed=args.seed, protected_paths=protected) as pool:
+                graded = pool.grade(submissions)
                 from . import gradebook
 
                 source = config.source_notebook(args.assignment)
                 db_url = gradebook.db_url(args.course)
                 gradebook.ensure_assignment(args.assignment, args.assignment, source, db_url)
                 with gradebook.Recorder(db_url, assignment=kit.name, notebook=kit.name, source=source) as recorder:
-                    results, interrupted = grade_all(pool, kit, submissions, args, recorder)
+                    results, interrupted = record_all(graded, kit, len(submissions), args, recorder)
         except GraderError as error:
             print(f"grader error (nothing was scored for the affected submission): {error}", file=sys.stderr)
             return 1
@@ -119,14 +120,14 @@ def grade(args) -> int:
     return 0
 
 
-def grade_all(pool, kit, submissions, args, recorder):
-    """Grade every submission on the pool's grading processes. Each finished student is
-    written at once (gradebook, by `recorder`; feedback, report), so an interrupt keeps
-    them all."""
+def record_all(graded, kit, count, args, recorder):
+    """Record each (submission, result) of `graded` (a pool's grading of `count`
+    submissions) as it arrives. Each finished student is written at once (gradebook, by
+    `recorder`; feedback, report), so an interrupt keeps them all."""
     results = []
-    bar = tqdm(total=len(submissions), desc=f"grading {kit.name}", unit="student")
+    bar = tqdm(total=count, desc=f"grading {kit.name}", unit="student")
     try:
-        for submission, result in pool.grade(submissions):
+        for submission, result in graded:
             recorder.record(result)
             feedback.write_feedback(result, kit.name, args.course)
             keep_autograded_copy(submission, kit.name, args.course)
@@ -139,6 +140,16 @@ def grade_all(pool, kit, submissions, args, recorder):
     finally:
         bar.close()
     return results, False
+
+
+def protected_folders(submissions, course_dir: Path) -> list[Path]:
+    """What every worker has hidden: the course folder and the folders the submissions
+    were found in (one folder for a class, not one mount per student in every worker)."""
+    folders = {course_dir.resolve()}
+    for submission in submissions:
+        folder = submission.found_in.resolve()
+        folders.add(folder if folder != Path(folder.anchor) else submission.notebook.parent.resolve())
+    return sorted(folders)
 
 
 def keep_autograded_copy(submission, assignment: str, course_dir: Path) -> None:

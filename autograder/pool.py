@@ -125,14 +125,20 @@ class GradingPool:
     def grade(self, submissions: Iterable) -> Iterator[tuple[object, object]]:
         """(submission, StudentResult) for each submission, in the order they finish.
 
-        Each submission needs `student_id` and `notebook`. Raises GraderError when a
-        process reports one (or ends without a word); the pool is then of no more use.
+        Each submission needs `student_id` and `notebook`. The first ones go out to the
+        processes at once, in this call: they grade while the caller gets ready to
+        record (imports nbgrader, say) before it asks for the first result. Iterating
+        raises GraderError when a process reports one (or ends without a word); the pool
+        is then of no more use.
         """
         waiting = deque(submissions)
-        busy = self._busy
         for connection in self._connections:
             if waiting:
-                busy[connection] = self._send(connection, waiting.popleft())
+                self._busy[connection] = self._send(connection, waiting.popleft())
+        return self._results(waiting)
+
+    def _results(self, waiting: deque) -> Iterator[tuple[object, object]]:
+        busy = self._busy
         while busy:
             for connection in wait(list(busy)):
                 submission = busy.pop(connection)

@@ -177,10 +177,12 @@ def default_protected_paths() -> list[Path]:
             COURSE_DIR, Path("/home"), Path("/root"), Path.home(), Path("/run")]
 
 
-def needed_paths(preload=PRELOAD) -> list[str]:
+@functools.cache
+def needed_paths(preload=PRELOAD) -> tuple[str, ...]:
     """The paths the worker's Python needs: interpreter, virtualenv, site-packages, preloaded packages.
 
-    A protected folder that contains one of them is masked except for that path.
+    A protected folder that contains one of them is masked except for that path. (Found
+    once per set of libraries: every worker of a run asks for the same.)
     """
     paths = [sys.prefix, sys.base_prefix, sys.exec_prefix, sys.base_exec_prefix,
              os.path.dirname(os.path.realpath(sys.executable)), *site.getsitepackages()]
@@ -189,7 +191,7 @@ def needed_paths(preload=PRELOAD) -> list[str]:
         spec = importlib.util.find_spec(name)
         if spec is not None:
             paths += list(spec.submodule_search_locations or [os.path.dirname(spec.origin or "")])
-    return sorted({os.path.realpath(path) for path in paths if path and os.path.exists(path)})
+    return tuple(sorted({os.path.realpath(path) for path in paths if path and os.path.exists(path)}))
 
 
 def _closed_to_others(paths) -> list[str]:
@@ -419,7 +421,7 @@ class _Zygote:
         theirs = [far.fileno() for _, far in pairs]
         self.preload = preload
         self.home = tempfile.mkdtemp(prefix="sandbox-zygote-")  # matplotlib's settings and font cache
-        settings = {"fds": theirs, "preload": list(preload)}
+        settings = {"fds": theirs, "preload": list(preload), "protocol_source": PROTOCOL_SCRIPT.read_text()}
         try:
             self.popen = subprocess.Popen(
                 [sys.executable, "-I", "-B", "-c", WORKER_SCRIPT.read_text(), "--zygote", json.dumps(settings)],
@@ -727,13 +729,12 @@ class Worker:
                       "resource limits only, the protected folders are not hidden", SandboxWarning, stacklevel=3)
 
     def _config(self, workdir) -> dict:
-        """What worker_main.py's `run` needs to know; the sources are read here, outside."""
+        """What worker_main.py's `run` needs to know (the zygote has protocol.py's source)."""
         return {
-            "protocol_source": PROTOCOL_SCRIPT.read_text(),
             "isolate": self._namespace_problem is None,
             "uid": self.uid, "gid": self.uid,
             "hide": self.protected_paths,
-            "keep": needed_paths(self.preload),
+            "keep": list(needed_paths(self.preload)),
             "workdir": workdir,
             "folder_bytes": self.limits.folder_bytes,
             "limits": {field: getattr(self.limits, field) for field in

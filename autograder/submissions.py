@@ -51,7 +51,7 @@ import tempfile
 import unicodedata
 import zipfile
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path, PurePosixPath
 from typing import Iterator, Sequence
 
@@ -84,11 +84,16 @@ class Submission:
 
     origin: where the notebook came from, for messages (a path, or `archive.zip:member`);
         `notebook` may be a temporary copy extracted from a zip.
+    found_in: the folder it was found in: the folder given, nbgrader's submitted/, the
+        folder zips were extracted into, or the notebook's own folder when it was given
+        alone. The grader hides these from every worker, so that no student's code can
+        read another's notebook: one folder for a whole class, not one per student.
     """
 
     student_id: str
     notebook: Path
     origin: str
+    found_in: Path
 
 
 @dataclass(frozen=True)
@@ -98,6 +103,7 @@ class _Found:
     notebook: Path
     origin: str
     student_id: str | None
+    found_in: Path | None = None  # set by collect(), for Submission.found_in
 
 
 # --- the two entry points ---------------------------------------------------------
@@ -139,11 +145,13 @@ def collect(
     if student is not None:
         _check_student_id(student)
     if paths:
-        found = [item for path in paths for item in _from_path(Path(path), assignment, workdir)]
+        found = [replace(item, found_in=_found_in(Path(path), workdir))
+                 for path in paths for item in _from_path(Path(path), assignment, workdir)]
         if student is not None and len(paths) == 1 and Path(paths[0]).suffix.lower() == ".ipynb":
-            found = [_Found(found[0].notebook, found[0].origin, student)]  # a notebook on its own: it is theirs
+            found = [replace(found[0], student_id=student)]  # a notebook on its own: it is theirs
     else:
-        found = _from_course(course_dir, assignment, student)
+        found = [replace(item, found_in=course_dir / "submitted")
+                 for item in _from_course(course_dir, assignment, student)]
     submissions = _name_students(found, student)
     _check_unique(submissions)
     return sorted(submissions, key=lambda s: s.student_id)
@@ -199,11 +207,19 @@ def _id_from_plain_name(stem: str, assignment: str) -> str | None:
     return sanitise_id(without) or None
 
 
+def _found_in(path: Path, workdir: Path | None) -> Path:
+    """The folder that the submissions found at `path` are in (see Submission.found_in)."""
+    if path.is_dir():
+        return path
+    return workdir if path.suffix.lower() == ".zip" and workdir is not None else path.parent
+
+
 def _name_students(found: list[_Found], student: str | None) -> list[Submission]:
     """Keep `student`'s notebooks only, if a student is given; otherwise every notebook
     must have an id."""
     if student is not None:
-        kept = [Submission(student, item.notebook, item.origin) for item in found if item.student_id == student]
+        kept = [Submission(student, item.notebook, item.origin, item.found_in)
+                for item in found if item.student_id == student]
         if not kept:
             ids = ", ".join(sorted({item.student_id for item in found if item.student_id})) or "none"
             raise SubmissionPathError(f"no submission of student {student!r} among these; found: {ids}")
@@ -214,7 +230,7 @@ def _name_students(found: list[_Found], student: str | None) -> list[Submission]
             f"cannot tell whose notebook {unnamed[0]} is: name it <student_id>.ipynb, put it in a folder "
             "named after the student, or give the notebook on its own with the student's id (--student)"
         )
-    return [Submission(item.student_id, item.notebook, item.origin) for item in found]
+    return [Submission(item.student_id, item.notebook, item.origin, item.found_in) for item in found]
 
 
 def _check_unique(submissions: list[Submission]) -> None:

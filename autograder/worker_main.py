@@ -14,8 +14,8 @@ own that also carries the worker's pipes. A fork costs milliseconds where import
 torch costs seconds of CPU. The forked process (like `unshare --fork`) leaves the
 grader's session, enters new mount, network, IPC and pid namespaces and forks again;
 that child is pid 1 of the new pid namespace, mounts its own /proc, and goes on as
-below. The encoding comes as protocol.py's source in the worker's config and is loaded
-as a module, so grader and worker share one copy of it.
+below. The encoding comes as protocol.py's source in the zygote's settings and is loaded
+as a module once, in the zygote, so grader and worker share one copy of it.
 
 What happens, in order:
 
@@ -40,6 +40,7 @@ the student's prints), one JSON line each.
 
 import ctypes
 import errno
+import functools
 import importlib
 import io
 import json
@@ -66,16 +67,14 @@ CELL_NAME = re.compile(r"<cell (\d+)>")
 
 
 def main(argv):
-    if argv[1] == "--zygote":
-        serve_zygote(json.loads(argv[2]))
-    else:
-        run(json.loads(argv[1]))
+    if argv[1:2] != ["--zygote"]:
+        sys.exit("usage: worker_main.py --zygote SETTINGS_JSON (the grader starts it; see autograder/sandbox.py)")
+    serve_zygote(json.loads(argv[2]))
 
 
-def run(config):
+def run(config, protocol):
     """Isolate, fork the init, confine the worker and serve (steps 1 to 5 above)."""
     sys.argv = [""]  # the student sees an ordinary, empty command line
-    protocol = load_protocol(config.pop("protocol_source"))
     facts = {"namespaces": False}
     if config["isolate"]:
         facts.update(isolate_filesystem(config))
@@ -114,6 +113,7 @@ def serve_zygote(settings):
     the zygote ends when none is left.
     """
     preload(settings["preload"])
+    protocol = load_protocol(settings["protocol_source"])  # compiled once, not in every worker
     controls = [socket.socket(fileno=fd) for fd in settings["fds"]]
     while controls:
         reap()
@@ -130,7 +130,7 @@ def serve_zygote(settings):
             if pid == 0:
                 for each in controls:
                     each.close()
-                spawned(json.loads(message), fds)
+                spawned(json.loads(message), fds, protocol)
             for fd in fds:
                 os.close(fd)
             pidfd = os.pidfd_open(pid)  # before the next reap(), so the pid cannot be reused yet
@@ -155,7 +155,7 @@ def reap():
             return
 
 
-def spawned(request, fds):
+def spawned(request, fds, protocol):
     """A freshly forked process: become the worker's sandbox, then run it. Never returns."""
     try:
         requests, replies, status, output = fds
@@ -172,7 +172,7 @@ def spawned(request, fds):
         config["fds"] = {"requests": requests, "replies": replies, "status": status}
         if config["isolate"]:
             enter_namespaces(config)
-        run(config)
+        run(config, protocol)
     except BaseException:
         traceback.print_exc()
     os._exit(70)
@@ -199,6 +199,7 @@ def enter_namespaces(config):
 # ---------------------------------------------------------------- 1. isolate (root)
 
 
+@functools.cache
 def libc():
     library = ctypes.CDLL(None, use_errno=True)
     library.mount.argtypes = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_char_p, ctypes.c_ulong, ctypes.c_char_p]
@@ -234,15 +235,15 @@ def isolate_filesystem(config):
     existed = {path for path in config["hide"] if os.path.lexists(path)}
     hidden = []
     for path, kind in mask_targets(config["hide"]):
-        if not mask(path, kind, config["folder_bytes"]):
+        bring_back = [kept for kept in handles if inside(kept, path)]
+        if not mask(path, kind, config["folder_bytes"], readonly=kind == "hide" and not bring_back):
             if kind == "hide" and path in existed:
                 hidden.append(path)  # gone with a parent masked before it (the fresh /tmp, say)
             continue
         if kind == "hide":
             hidden.append(path)
-        for kept, handle in handles.items():
-            if inside(kept, path):
-                bind_back(kept, handle)
+        for kept in bring_back:
+            bind_back(kept, handles[kept])
     remove_empty_file()
     readonly, failures = make_readonly(skip=FRESH)
     for handle in handles.values():
@@ -261,17 +262,19 @@ def mask_targets(hide):
     return sorted(targets, key=lambda target: (depth(target[0]), target[1] != "fresh"))
 
 
-def mask(path, kind, folder_bytes):
+def mask(path, kind, folder_bytes, readonly=False):
     """Cover `path` with an empty tmpfs, or a file with an empty file; False if there is nothing there.
 
-    A "hide" tmpfs is root's and becomes read-only; a "fresh" one is the worker's to write.
+    A "hide" tmpfs is root's and becomes read-only (at once if `readonly`, else once the
+    paths kept inside it are bound back); a "fresh" one is the worker's to write.
     """
     if not os.path.lexists(path):
         return False  # absent, or inside something masked already
     if os.path.isdir(path):
         size = (folder_bytes if path == "/tmp" else SHM_BYTES) if kind == "fresh" else 1024 * 1024
         mode = "1777" if kind == "fresh" else "0755"
-        mount("tmpfs", path, "tmpfs", MS_NOSUID | MS_NODEV, f"mode={mode},size={size}")
+        flags = MS_NOSUID | MS_NODEV | (MS_RDONLY if readonly else 0)
+        mount("tmpfs", path, "tmpfs", flags, f"mode={mode},size={size}")
     else:
         mount(empty_file(), path, None, MS_BIND)
     return True
@@ -327,6 +330,9 @@ def make_readonly(skip):
     count, failures = 0, []
     for mount_point, options in mounts():
         if mount_point in skip or inside(mount_point, "/proc"):
+            continue
+        if "ro" in options:  # mounted read-only already (a mask, say)
+            count += 1
             continue
         flags = MS_REMOUNT | MS_BIND | MS_RDONLY
         flags |= sum(flag for name, flag in (("nosuid", MS_NOSUID), ("nodev", MS_NODEV), ("noexec", MS_NOEXEC))

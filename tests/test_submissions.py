@@ -96,6 +96,30 @@ def test_submitted_folder_given_as_a_path(tmp_path):
     assert ids(collect(A, [tmp_path / "course" / "submitted" / "bob" / A])) == ["bob"]
 
 
+def test_each_submission_knows_the_folder_it_was_found_in(tmp_path):
+    """found_in (what the grader hides from every worker) is one folder for a whole class:
+    nbgrader's submitted/, the folder given, the folder zips are extracted into, or a
+    notebook's own folder when it is given alone; and the command hides those and the
+    course folder, not a folder per student."""
+    from autograder.__main__ import protected_folders
+
+    course = tmp_path / "course"
+    for student in ("alice", "bob"):
+        write(course / "submitted" / student / A / f"{A}.ipynb")
+        write(tmp_path / "download" / student / "answers.ipynb")
+    assert {s.found_in for s in collect(A, [], course_dir=course)} == {course / "submitted"}
+    assert {s.found_in for s in collect(A, [tmp_path / "download"])} == {tmp_path / "download"}
+    alone = write(tmp_path / "loose" / "carol.ipynb")
+    assert [s.found_in for s in collect(A, [alone])] == [tmp_path / "loose"]
+    archive = make_zip(tmp_path / "lms.zip", {"dave/a.ipynb": NOTEBOOK, "erin/a.ipynb": NOTEBOOK})
+    with open_submissions(A, [archive, tmp_path / "download"]) as found:
+        extracted = {s.found_in for s in found if s.student_id in ("dave", "erin")}
+        assert len(extracted) == 1 and all(s.notebook.is_relative_to(*extracted) for s in found
+                                           if s.student_id in ("dave", "erin"))
+        assert protected_folders(found, course) == sorted({course.resolve(), (tmp_path / "download").resolve(),
+                                                          next(iter(extracted)).resolve()})
+
+
 # --- notebooks and folders ------------------------------------------------------------
 
 def test_single_notebook_ids(tmp_path):
