@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 import threading
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
@@ -48,6 +49,7 @@ from nbgrader.api import (
     Student,
     SubmittedAssignment,
     SubmittedNotebook,
+    new_uuid,
 )
 from nbgrader.dbutil import ALEMBIC_DIR
 from nbgrader.nbgraderformat import ValidationError
@@ -59,7 +61,7 @@ from nbgrader.preprocessors import (
     LockCells,
     SaveCells,
 )
-from sqlalchemy import create_engine, inspect, text
+from sqlalchemy import create_engine, insert, inspect, select, text, update
 from sqlalchemy.engine import make_url
 from traitlets.config import Config
 
@@ -163,7 +165,10 @@ class Recorder:
     Opening nbgrader's Gradebook checks every table, and a new connection compiles every
     query again, which made up most of the 50 ms that recording one student took; a
     grading run opens the gradebook once and records each student as it is graded, each
-    in a transaction of its own (see `record`, which this is for many students).
+    in a transaction of its own (see `record`, which this is for many students). The
+    notebook's cells are read once, and each student's rows are written with a few
+    plain statements on nbgrader's tables rather than through its ORM objects, whose
+    bookkeeping took most of the 20 ms a student still cost.
     """
 
     def __init__(self, db_url: str, *, assignment: str, notebook: str, source: Path,
@@ -171,6 +176,7 @@ class Recorder:
         self.db_url = db_url
         self.assignment, self.notebook, self.source, self.course_id = assignment, notebook, source, course_id
         self._gradebook: Gradebook | None = None
+        self._cells: _NotebookCells | None = None
 
     def __enter__(self) -> Recorder:
         return self
@@ -193,93 +199,103 @@ class Recorder:
                 self._gradebook = _connect(self.db_url, self.course_id)
             gb = self._gradebook
             try:
-                nb = gb.find_notebook(self.notebook, self.assignment)
+                if self._cells is None:
+                    self._cells = _NotebookCells.of(gb.find_notebook(self.notebook, self.assignment))
                 parts = {} if result.failure else result.parts
-                _check_parts(parts, nb)
-                _write_student(gb.db, result.student_id, nb, parts)
+                _check_parts(parts, self._cells)
+                _write_student(gb.db, result.student_id, self._cells, parts)
                 gb.db.commit()
             except BaseException:  # KeyboardInterrupt too: nothing of this student is kept,
                 gb.db.rollback()  # and the connection holds no lock until the next student
                 raise
 
 
-def _check_parts(parts: dict[str, PartResult], nb: Notebook) -> None:
+@dataclass(frozen=True)
+class _NotebookCells:
+    """The ids that one notebook's submissions refer to, read once from nbgrader's rows."""
+
+    name: str  # assignment/notebook, for messages
+    notebook_id: str
+    assignment_id: str
+    grade_cells: dict[str, tuple[str, float]]  # grade_id -> (cell id, max_score)
+    commented: tuple[str, ...]  # solution and task cells: each submission has a comment on each
+    task_cells: tuple[str, ...]  # graded by hand only: each submission has a grade row for each
+
+    @classmethod
+    def of(cls, nb: Notebook) -> _NotebookCells:
+        return cls(f"{nb.assignment.name}/{nb.name}", nb.id, nb.assignment.id, {cell.name: (cell.id, cell.max_score) for cell in nb.grade_cells},
+                   tuple(cell.id for cell in [*nb.solution_cells, *nb.task_cells]),
+                   tuple(cell.id for cell in nb.task_cells))
+
+
+def _check_parts(parts: dict[str, PartResult], cells: _NotebookCells) -> None:
     """Refuse scores the gradebook has no cell for, or with other points than the cell,
     before anything is written: nbgrader's totals add up the cells' max_score."""
-    cells = {cell.name: cell for cell in nb.grade_cells}
-    unknown = sorted(set(parts) - set(cells))
+    unknown = sorted(set(parts) - set(cells.grade_cells))
     if unknown:
         raise GradebookError(
-            f"parts {', '.join(unknown)} are not grade cells of {nb.assignment.name}/{nb.name} "
-            f"(its grade cells: {', '.join(sorted(cells)) or 'none'}); run ensure_assignment with the current source"
+            f"parts {', '.join(unknown)} are not grade cells of {cells.name} "
+            f"(its grade cells: {', '.join(sorted(cells.grade_cells)) or 'none'}); "
+            "run ensure_assignment with the current source"
         )
     for grade_id, part in parts.items():
-        if not math.isclose(part.max_score, cells[grade_id].max_score):
+        points = cells.grade_cells[grade_id][1]
+        if not math.isclose(part.max_score, points):
             raise GradebookError(
                 f"part {grade_id} is worth {part.max_score:g} points in the result but "
-                f"{cells[grade_id].max_score:g} in the gradebook; run ensure_assignment with the current source"
+                f"{points:g} in the gradebook; run ensure_assignment with the current source"
             )
 
 
-def _write_student(db, student_id: str, nb: Notebook, parts: dict[str, PartResult]) -> None:
-    """Every row of one student's submission of `nb`, in the open session, uncommitted."""
-    student = _student(db, student_id)
-    submission = _submission(db, nb, student)
-    submitted = _submitted_notebook(db, submission, nb)
-    for cell, grade in _grades(db, submitted, nb):
-        _set_grade(grade, parts.get(cell.name))
+# nbgrader's tables, written with plain statements (see Recorder).
+_STUDENTS, _SUBMISSIONS = Student.__table__, SubmittedAssignment.__table__
+_SUBMITTED_NOTEBOOKS, _GRADES, _COMMENTS = SubmittedNotebook.__table__, Grade.__table__, Comment.__table__
 
 
-def _student(db, student_id: str) -> Student:
-    student = db.get(Student, student_id)
-    if student is None:
-        student = Student(id=student_id)
-        db.add(student)
-    return student
-
-
-def _submission(db, nb: Notebook, student: Student) -> SubmittedAssignment:
-    submission = (
-        db.query(SubmittedAssignment)
-        .filter_by(assignment_id=nb.assignment.id, student_id=student.id)
-        .one_or_none()
-    )
-    if submission is None:
-        submission = SubmittedAssignment(assignment=nb.assignment, student=student)
-        db.add(submission)
-    return submission
-
-
-def _submitted_notebook(db, submission: SubmittedAssignment, nb: Notebook) -> SubmittedNotebook:
-    """The submitted notebook, created with an empty comment for every solution and
-    task cell, as nbgrader's add_submission mirrors the assignment."""
-    submitted = next((s for s in submission.notebooks if s.notebook_id == nb.id), None)
+def _write_student(db, student_id: str, cells: _NotebookCells, parts: dict[str, PartResult]) -> None:
+    """Every row of one student's submission of the notebook, in the open session,
+    uncommitted: the rows that nbgrader's add_submission creates (submission, submitted
+    notebook, a grade row for each grade and task cell, a comment for each solution and
+    task cell), made where missing, then each grade cell's auto score."""
+    if db.execute(select(_STUDENTS.c.id).where(_STUDENTS.c.id == student_id)).first() is None:
+        db.execute(insert(_STUDENTS).values(id=student_id))
+    submission = _find_or_add(db, _SUBMISSIONS, assignment_id=cells.assignment_id, student_id=student_id)
+    submitted = db.execute(select(_SUBMITTED_NOTEBOOKS.c.id).where(
+        _SUBMITTED_NOTEBOOKS.c.assignment_id == submission,
+        _SUBMITTED_NOTEBOOKS.c.notebook_id == cells.notebook_id)).scalar()
     if submitted is None:
-        submitted = SubmittedNotebook(notebook=nb, assignment=submission)
-        db.add(submitted)
-        for cell in [*nb.solution_cells, *nb.task_cells]:
-            db.add(Comment(cell=cell, notebook=submitted))
-    return submitted
-
-
-def _grades(db, submitted: SubmittedNotebook, nb: Notebook) -> list[tuple]:
-    """(grade cell, its Grade row) for every grade cell, creating missing rows."""
-    existing = {grade.cell_id: grade for grade in submitted.grades}
-    pairs = []
-    for cell in nb.grade_cells:
-        grade = existing.get(cell.id)
+        submitted = new_uuid()
+        db.execute(insert(_SUBMITTED_NOTEBOOKS).values(id=submitted, assignment_id=submission,
+                                                       notebook_id=cells.notebook_id))
+        for table, cell_ids in ((_COMMENTS, cells.commented), (_GRADES, cells.task_cells)):
+            if cell_ids:
+                db.execute(insert(table), [{"id": new_uuid(), "notebook_id": submitted, "cell_id": cell}
+                                           for cell in cell_ids])
+    grades = {cell: (grade, manual) for grade, cell, manual in db.execute(
+        select(_GRADES.c.id, _GRADES.c.cell_id, _GRADES.c.manual_score).where(_GRADES.c.notebook_id == submitted))}
+    for name, (cell, _) in cells.grade_cells.items():
+        grade, manual_score = grades.get(cell, (None, None))
+        values = _grade_values(parts.get(name), manual_score)
         if grade is None:
-            grade = Grade(cell=cell, notebook=submitted)
-            db.add(grade)
-        pairs.append((cell, grade))
-    return pairs
+            db.execute(insert(_GRADES).values(id=new_uuid(), notebook_id=submitted, cell_id=cell, **values))
+        else:
+            db.execute(update(_GRADES).where(_GRADES.c.id == grade).values(**values))
 
 
-def _set_grade(grade: Grade, part: PartResult | None) -> None:
+def _find_or_add(db, table, **columns) -> str:
+    """The id of the row of `table` with these `columns`, inserted (with a new id) if there is none."""
+    found = db.execute(select(table.c.id).filter_by(**columns)).scalar()
+    if found is None:
+        found = new_uuid()
+        db.execute(insert(table).values(id=found, **columns))
+    return found
+
+
+def _grade_values(part: PartResult | None, manual_score: float | None) -> dict:
     """SaveAutoGrades' rule: the auto score, and a manual review flag when there is no
     auto score or an instructor has set a manual score that now overrides it."""
-    grade.auto_score = None if part is None else float(part.score)
-    grade.needs_manual_grade = grade.auto_score is None or grade.manual_score is not None
+    auto_score = None if part is None else float(part.score)
+    return {"auto_score": auto_score, "needs_manual_grade": auto_score is None or manual_score is not None}
 
 
 # --- reading ------------------------------------------------------------------------

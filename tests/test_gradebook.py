@@ -189,6 +189,37 @@ def test_record_two_students(source, db):
     assert gradebook.students(db) == ["alice", "bob"]
 
 
+# nbgrader's add_submission builds its objects before adding them to the session, which
+# SQLAlchemy warns about; it is nbgrader's own code, used here as the yardstick.
+@pytest.mark.filterwarnings("ignore:Object of type:sqlalchemy.exc.SAWarning")
+def test_a_recorded_student_has_the_rows_nbgrader_gives_a_submission(source, db):
+    """The rows record() writes for a student are those nbgrader's own add_submission
+    creates (submission, submitted notebook, a grade row per grade cell, a comment per
+    solution cell, with nbgrader's defaults), with the auto scores that autograde sets."""
+    rec(result("alice", 3, 2), source, db)
+    with Gradebook(db) as gb:
+        gb.add_student("bob")
+        gb.add_submission(A, "bob")
+        for grade_id, score in (("q1", 3.0), ("q2", 2.0)):
+            grade = gb.find_grade(grade_id, A, A, "bob")
+            grade.auto_score, grade.needs_manual_grade = score, False
+        gb.db.commit()
+
+        def rows(student_id):
+            submission = gb.find_submission(A, student_id)
+            (notebook,) = submission.notebooks
+            return {
+                "submission": (submission.timestamp, submission.extension),
+                "notebook": (notebook.notebook.name, notebook.flagged, notebook.late_submission_penalty),
+                "grades": sorted((g.cell.name, g.auto_score, g.manual_score, g.extra_credit, g.needs_manual_grade)
+                                 for g in notebook.grades),
+                "comments": sorted((c.cell.name, c.auto_comment, c.manual_comment) for c in notebook.comments),
+            }
+        assert rows("alice") == rows("bob")
+        assert [g[0] for g in rows("alice")["grades"]] == ["q1", "q2", "written"]
+        assert rows("alice")["comments"] == [("answer", None, None), ("written", None, None)]
+
+
 def test_rerecord_replaces_scores(source, db):
     """A regrade replaces the student's scores and adds no rows; recording the same
     result twice gives the same rows."""
@@ -255,14 +286,14 @@ def test_interrupt_leaves_every_student_whole(source, db, monkeypatch, where):
     counts = row_counts(db)
 
     if where == "midway":
-        real, calls = gradebook._set_grade, []
+        real, calls = gradebook._grade_values, []
 
-        def interrupted(grade, part):  # the second grade of each record() call
+        def interrupted(part, manual_score):  # the second grade of each record() call
             calls.append(part)
             if len(calls) % len(POINTS) == 2:
                 raise KeyboardInterrupt
-            real(grade, part)
-        monkeypatch.setattr(gradebook, "_set_grade", interrupted)
+            return real(part, manual_score)
+        monkeypatch.setattr(gradebook, "_grade_values", interrupted)
     else:
         interrupt_before_commit(monkeypatch)
 
