@@ -17,7 +17,7 @@ from pathlib import Path
 
 from . import config
 from .hidden.common import Failed, Part
-from .notebook import Assignment, Program, SubmissionError, build_program, load_assignment
+from .notebook import Assignment, Program, SubmissionError, build_program, build_reference, load_assignment
 from .results import PartResult, StudentResult
 from .sandbox import Limits, SandboxError, StudentException, Worker, WorkerError, WorkerTimeout, on_cpus
 from .session import WorkerSession
@@ -46,7 +46,8 @@ class AssignmentKit:
         config.check_assignment(name)
         source = config.source_notebook(name)
         assignment = load_assignment(source)
-        parts = importlib.import_module(config.ASSIGNMENTS[name]).PARTS
+        hidden = importlib.import_module(config.ASSIGNMENTS[name])
+        parts = hidden.PARTS
         graded = [part.grade_id for part in assignment.parts]
         unknown = sorted(set(graded) ^ set(parts))
         if unknown:
@@ -54,7 +55,8 @@ class AssignmentKit:
                 f"{name}: the source notebook's graded cells {graded} and the hidden tests' parts "
                 f"{sorted(parts)} disagree on {unknown}"
             )
-        return cls(name, assignment, parts, build_program(assignment, source), config.WORKER_PRELOAD[name])
+        reference = build_reference(assignment, source, getattr(hidden, "REFERENCE_HELPERS", ()))
+        return cls(name, assignment, parts, reference, config.WORKER_PRELOAD[name])
 
 
 class Grader:

@@ -12,7 +12,7 @@ import importlib
 import random
 
 from . import config
-from .notebook import build_program, load_assignment
+from .notebook import build_reference, load_assignment
 from .session import KernelSession
 
 _references: dict[str, dict] = {}
@@ -20,11 +20,13 @@ _references: dict[str, dict] = {}
 
 def reference_namespace(assignment: str) -> dict:
     """The namespace of the reference solution: the source notebook's locked and
-    solution cells, run in order in this process once (later calls share it)."""
+    solution cells (and the hidden tests' helpers for it), run in order in this process
+    once (later calls share it)."""
     config.check_assignment(assignment)
     if assignment not in _references:
         source = config.source_notebook(assignment)
-        program = build_program(load_assignment(source), source)
+        helpers = getattr(importlib.import_module(config.ASSIGNMENTS[assignment]), "REFERENCE_HELPERS", ())
+        program = build_reference(load_assignment(source), source, helpers)
         namespace: dict = {"__name__": f"reference_{assignment}"}
         for code, origin in zip(program.cells, program.origins):
             exec(compile(code, f"<{assignment}: {origin}>", "exec"), namespace)

@@ -28,6 +28,7 @@ import tokenize
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Sequence
 
 import nbformat
 
@@ -330,6 +331,16 @@ def strip_ipython(source: str) -> tuple[str | None, list[str]]:
 
 def _describe(grade_id: str | None, position: int) -> str:
     return f"cell {position + 1}" + (f" ({grade_id})" if grade_id else "")
+
+
+def build_reference(assignment: Assignment, source: str | Path, helpers: Sequence[str] = ()) -> Program:
+    """The reference's program: the source notebook's own cells, as `build_program`
+    reads them, then `helpers`, trusted code of the hidden tests that is only ever run
+    next to the reference (a hidden module's REFERENCE_HELPERS)."""
+    program = build_program(assignment, source)
+    program.cells += list(helpers)
+    program.origins += ["the hidden tests' reference helpers"] * len(helpers)
+    return program
 
 
 def build_program(assignment: Assignment, submission_path: str | Path) -> Program:

@@ -144,3 +144,20 @@ def test_the_gradient_through_the_target_is_named_in_the_feedback(grader_for, tm
     path = write_submission(case.ASSIGNMENT, case.mutant_submission(mutant), tmp_path)
     message = grader_for(case.ASSIGNMENT).grade("full-gradient", path, parts=("update",)).parts["update"].message
     assert "the target must be a constant" in message, message
+
+
+def test_the_reference_learning_in_its_own_worker_earns_what_the_grader_simulates():
+    """ps1's reference runs its learning trials inside its worker (REFERENCE_HELPERS), in
+    one request; that gives exactly the utility the grader gets by driving the same
+    reference agent, step by step, through its simulation."""
+    from autograder import in_kernel
+    from autograder.hidden import ps1_mdp_review as hidden
+    from autograder.session import KernelSession
+
+    reference = KernelSession(in_kernel.reference_namespace(hidden.__name__.rsplit(".", 1)[-1]))
+    for class_name, seed in (("ModelFreeMonteCarlo", 11), ("SARSA", 12), ("QLearning", 13)):
+        settings = dict(actions=hidden.tram_action_table(hidden.MDP), discount=1.0, epsilon=0.4,
+                        learning_rate=0.1, seed=seed)
+        driven, _ = hidden.mean_late_utility(reference, class_name, settings, simulation_seed=seed + 100)
+        inside = reference.function("_hidden_reference_late_utility", class_name, settings, seed + 100)
+        assert inside == driven and driven > -10, (class_name, inside, driven)

@@ -200,6 +200,37 @@ LEARNING_TOLERANCE = 0.45
 MUST_FIND_PI_STAR = ("SARSA", "QLearning")
 
 
+LEARNING_MAX_STEPS = 500
+
+# The reference's learning runs are simulated inside the reference's own worker, in one
+# request each (the reference is the instructor's code: nothing needs the grader's side
+# of the simulation), where driving them from the grader took 5,000 round trips and
+# about a second at the start of every grading process. A test checks that both ways
+# give the same utility.
+REFERENCE_HELPERS = (f"""
+def _hidden_reference_late_utility(class_name, settings, simulation_seed):
+    import statistics
+    from rlcourse import FlakyTramMDP, simulate
+    mdp = FlakyTramMDP(num_locs={MDP.num_locs!r}, failure_prob={MDP.failure_prob!r})
+    run = simulate(mdp, globals()[class_name](**settings), {LEARNING_TRIALS},
+                   seed=simulation_seed, max_steps={LEARNING_MAX_STEPS})
+    return statistics.fmean(run.utilities[{LEARNING_TRIALS // 2}:])
+""",)
+
+
+def mean_late_utility(session: Session, class_name: str, settings: dict, simulation_seed: int) -> tuple[float, Agent]:
+    """The mean utility of the second half of LEARNING_TRIALS trials of a new agent
+    on the flaky tram, simulated here (in the grader) through requests; and the agent."""
+    agent = session.new(class_name, **settings)
+    remote = RemoteAgent(agent)
+    try:
+        run = simulate(MDP, remote, LEARNING_TRIALS, seed=simulation_seed, max_steps=LEARNING_MAX_STEPS)
+    except (ValueError, RuntimeError) as error:  # an invalid action, or a rollout that never ends
+        raise Failed(f"{class_name} on the flaky tram: {error}") from None
+    remote.flush()
+    return statistics.fmean(run.utilities[LEARNING_TRIALS // 2:]), agent
+
+
 def check_learning(student: Session, reference: Session, rng: random.Random) -> None:
     """Each agent, with epsilon 0.4 and learning rate 0.1 on the flaky tram, earns as
     much as the reference in the second half of 600 trials; the greedy policies of
@@ -209,19 +240,9 @@ def check_learning(student: Session, reference: Session, rng: random.Random) -> 
         settings = dict(actions=tram_action_table(MDP), discount=1.0, epsilon=0.4, learning_rate=0.1,
                         seed=rng.randrange(2**31))
         agent_seed, simulation_seed = settings["seed"], rng.randrange(2**31)
-
-        def mean_late_utility(session: Session) -> tuple[float, Agent]:
-            agent = session.new(class_name, **settings)
-            remote = RemoteAgent(agent)
-            try:
-                run = simulate(MDP, remote, LEARNING_TRIALS, seed=simulation_seed, max_steps=500)
-            except (ValueError, RuntimeError) as error:  # an invalid action, or a rollout that never ends
-                raise Failed(f"{class_name} on the flaky tram: {error}") from None
-            remote.flush()
-            return statistics.fmean(run.utilities[LEARNING_TRIALS // 2:]), agent
-
-        theirs = reference.memo((class_name, agent_seed, simulation_seed), lambda: mean_late_utility(reference)[0])
-        mine, agent = mean_late_utility(student)
+        theirs = reference.memo((class_name, agent_seed, simulation_seed), lambda: reference.function(
+            "_hidden_reference_late_utility", class_name, settings, simulation_seed))
+        mine, agent = mean_late_utility(student, class_name, settings, simulation_seed)
         expect(mine >= theirs - LEARNING_TOLERANCE, (
             f"{class_name} with epsilon 0.4 and learning rate 0.1 earned a mean utility of {mine:.3f} over "
             f"trials {LEARNING_TRIALS // 2 + 1}-{LEARNING_TRIALS} on the flaky tram; the reference earns "
