@@ -9,7 +9,9 @@ the way nbgrader does:
   assignment, its notebook, grade cells (max_score = points), solution cells, task cells
   and source cells (the student version of every nbgrader cell, hidden tests kept) are
   exactly the rows generate_assignment would write.
-* `record` is `nbgrader autograde`'s SaveAutoGrades: it sets each grade's auto_score.
+* `record` is `nbgrader autograde`'s: the rows nbgrader's `add_submission` gives a new
+  submission (submission, submitted notebook, grade and comment rows), then
+  SaveAutoGrades' auto_score on each grade.
 
 `record` differs from nbgrader in one way on purpose: nbgrader commits after every
 row, so an interrupt can leave a student half-written. Here everything for one student
@@ -223,9 +225,10 @@ class _NotebookCells:
 
     @classmethod
     def of(cls, nb: Notebook) -> _NotebookCells:
-        return cls(f"{nb.assignment.name}/{nb.name}", nb.id, nb.assignment.id, {cell.name: (cell.id, cell.max_score) for cell in nb.grade_cells},
-                   tuple(cell.id for cell in [*nb.solution_cells, *nb.task_cells]),
-                   tuple(cell.id for cell in nb.task_cells))
+        return cls(name=f"{nb.assignment.name}/{nb.name}", notebook_id=nb.id, assignment_id=nb.assignment.id,
+                   grade_cells={cell.name: (cell.id, cell.max_score) for cell in nb.grade_cells},
+                   commented=tuple(cell.id for cell in [*nb.solution_cells, *nb.task_cells]),
+                   task_cells=tuple(cell.id for cell in nb.task_cells))
 
 
 def _check_parts(parts: dict[str, PartResult], cells: _NotebookCells) -> None:

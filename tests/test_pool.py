@@ -75,3 +75,14 @@ def test_one_zygote_started_ahead_serves_every_process_and_ends_with_the_pool(ki
         # Each process keeps a reference and a spare worker alive between submissions.
         assert len(children_of(zygote.popen.pid)) >= 4
     assert zygote.popen.returncode is not None
+
+
+def test_grading_begins_when_grade_is_called_not_when_results_are_asked_for(kit):
+    """The command readies the gradebook between `grade()` and its first result: the
+    processes already grade meanwhile, so a result waits on the pipe before anyone has
+    asked for one."""
+    with GradingPool(kit, 1) as pool:
+        graded = pool.grade([submission("a", config.release_notebook(ASSIGNMENT))])
+        (connection,) = pool._connections
+        assert connection.poll(120), "no result arrived without asking"
+        assert [(sub.student_id, result.score) for sub, result in graded] == [("a", 0.0)]
