@@ -303,8 +303,8 @@ def print_times(measurements: list[Measurement], count: int, repeats: int) -> No
 
 def print_marginal(small: list[Measurement], large: list[Measurement], fewer: int, more: int) -> None:
     """What the `more - fewer` extra submissions of the large course cost each command:
-    its time less the small course's. Start-up (imports, the first submission's reference
-    answers) cancels out, so these ratios are the throughput of grading itself."""
+    its time less the small course's. Start-up (imports, the workers' zygote, the reference's
+    first worker) cancels out, so these ratios are the throughput of grading itself."""
     count = more - fewer
     extra = [big.median - little.median for little, big in zip(small, large)]
     print()
@@ -419,12 +419,15 @@ def shorten(text: str, limit: int = 400) -> str:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     # A small class: with fewer, the start-up that every command pays once (Python and its
-    # imports, the reference's answers) is a large part of the shorter runs.
+    # imports, the workers' zygote, the reference's first worker) is a large part of the
+    # shorter runs.
     parser.add_argument("--submissions", type=positive_int, default=48,
                         help="how many submissions, correct, wrong and stub in turn (default 48); "
                              "a course of half as many is graded too")
-    parser.add_argument("--repeats", type=positive_int, default=1,
-                        help="time each grader this many times and take the median (default 1)")
+    # One pair of runs is not enough here: these machines' speed swings by a quarter
+    # within a minute, and one unlucky run moves a ratio by as much.
+    parser.add_argument("--repeats", type=positive_int, default=3,
+                        help="time each grader this many times, in turn, and take the median (default 3)")
     parser.add_argument("--keep", action="store_true", help="keep the temporary folder (logs, courses) and say where")
     args = parser.parse_args(argv)
     if args.submissions < 2:
