@@ -204,7 +204,7 @@ LEARNING_MAX_STEPS = 500
 
 # The reference's learning runs are simulated inside the reference's own worker, in one
 # request each (the reference is the instructor's code: nothing needs the grader's side
-# of the simulation), where driving them from the grader took 5,000 round trips and
+# of the simulation), where driving them from the grader took thousands of round trips and
 # about a second at the start of every grading process. A test checks that both ways
 # give the same utility.
 REFERENCE_HELPERS = (f"""
