@@ -262,14 +262,9 @@ def _write_student(db, student_id: str, cells: _NotebookCells, parts: dict[str, 
     task cell), made where missing, then each grade cell's auto score."""
     if db.execute(select(_STUDENTS.c.id).where(_STUDENTS.c.id == student_id)).first() is None:
         db.execute(insert(_STUDENTS).values(id=student_id))
-    submission = _find_or_add(db, _SUBMISSIONS, assignment_id=cells.assignment_id, student_id=student_id)
-    submitted = db.execute(select(_SUBMITTED_NOTEBOOKS.c.id).where(
-        _SUBMITTED_NOTEBOOKS.c.assignment_id == submission,
-        _SUBMITTED_NOTEBOOKS.c.notebook_id == cells.notebook_id)).scalar()
-    if submitted is None:
-        submitted = new_uuid()
-        db.execute(insert(_SUBMITTED_NOTEBOOKS).values(id=submitted, assignment_id=submission,
-                                                       notebook_id=cells.notebook_id))
+    submission, _ = _find_or_add(db, _SUBMISSIONS, assignment_id=cells.assignment_id, student_id=student_id)
+    submitted, new = _find_or_add(db, _SUBMITTED_NOTEBOOKS, assignment_id=submission, notebook_id=cells.notebook_id)
+    if new:
         for table, cell_ids in ((_COMMENTS, cells.commented), (_GRADES, cells.task_cells)):
             if cell_ids:
                 db.execute(insert(table), [{"id": new_uuid(), "notebook_id": submitted, "cell_id": cell}
@@ -285,13 +280,15 @@ def _write_student(db, student_id: str, cells: _NotebookCells, parts: dict[str, 
             db.execute(update(_GRADES).where(_GRADES.c.id == grade).values(**values))
 
 
-def _find_or_add(db, table, **columns) -> str:
-    """The id of the row of `table` with these `columns`, inserted (with a new id) if there is none."""
+def _find_or_add(db, table, **columns) -> tuple[str, bool]:
+    """The id of the row of `table` with these `columns`, inserted (with a new id) if
+    there is none; and whether it was inserted."""
     found = db.execute(select(table.c.id).filter_by(**columns)).scalar()
-    if found is None:
-        found = new_uuid()
-        db.execute(insert(table).values(id=found, **columns))
-    return found
+    if found is not None:
+        return found, False
+    found = new_uuid()
+    db.execute(insert(table).values(id=found, **columns))
+    return found, True
 
 
 def _grade_values(part: PartResult | None, manual_score: float | None) -> dict:
