@@ -6,9 +6,11 @@ turns on one interpreter lock and, on a two-core machine, grade no faster than o
 grading process has its own interpreter and its own CPU, shared with the workers it
 talks to (see `Grader`'s `cpu`).
 
-The parent hands each idle process one submission at a time and receives its
-`StudentResult`; only the parent writes anything (gradebook, feedback, report), so a
-result is recorded the moment it arrives, and an interrupt loses none of them.
+Each process takes the next submission not yet taken itself (a counter they share), so
+the processes keep grading while the parent is busy elsewhere: importing nbgrader,
+writing the gradebook. It sends back each `StudentResult`; only the parent writes
+anything (gradebook, feedback, report), so a result is recorded once it has arrived,
+and an interrupt loses none of those.
 
     with GradingPool(kit, 2, seed=0, protected_paths=paths) as pool:
         for submission, result in pool.grade(submissions):
@@ -29,7 +31,6 @@ import multiprocessing
 import os
 import signal
 import traceback
-from collections import deque
 from multiprocessing.connection import Connection, wait
 from typing import Iterable, Iterator
 
@@ -49,11 +50,26 @@ def _raise_stopped(signum, frame):
     raise _Stopped()
 
 
-def _serve(connection: Connection, index: int, kit: AssignmentKit, cpu: int, options: dict) -> None:
-    """A grading process: grade each (student_id, notebook) received, send back the result.
+def _taken(next_position, count: int) -> Iterator[int]:
+    """The positions in a batch of `count` that this process takes, one at a time, from
+    the `next_position` that every process of the pool shares."""
+    while True:
+        with next_position.get_lock():
+            position = next_position.value
+            if position >= count:
+                return
+            next_position.value = position + 1
+        yield position
 
-    Sent back: ("result", StudentResult) or, once, ("grader_error", message) after which
-    the process ends. An interrupt is the parent's to handle (it tells the process to stop).
+
+def _serve(connection: Connection, index: int, kit: AssignmentKit, cpu: int, next_position, options: dict) -> None:
+    """A grading process: for each batch of (student_id, notebook) received, grade the
+    submissions it takes (see `_taken`) and send back their results.
+
+    Sent back, for each one taken: ("started", position), then ("result", position,
+    StudentResult); ("done",) once none is left to take. Or, once, ("grader_error",
+    message), after which the process ends. An interrupt is the parent's to handle (it
+    tells the process to stop).
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     sandbox.adopt_zygote(index)  # if the parent started one ahead for the processes
@@ -62,9 +78,12 @@ def _serve(connection: Connection, index: int, kit: AssignmentKit, cpu: int, opt
         signal.signal(signal.SIGTERM, _raise_stopped)
         grader = Grader(kit, cpu=cpu, **options)
         grader.warm_up()
-        while (task := connection.recv()) is not None:
-            student_id, notebook = task
-            connection.send(("result", grader.grade(student_id, notebook)))
+        while (batch := connection.recv()) is not None:
+            for position in _taken(next_position, len(batch)):
+                connection.send(("started", position))
+                student_id, notebook = batch[position]
+                connection.send(("result", position, grader.grade(student_id, notebook)))
+            connection.send(("done",))
     except (_Stopped, EOFError, BrokenPipeError):  # told to stop, or the parent is gone
         pass
     except GraderError as error:  # the instructor's side: no submission can be scored
@@ -101,16 +120,21 @@ class GradingPool:
         self.options = options
         self._processes: list[multiprocessing.Process] = []
         self._connections: list[Connection] = []
-        self._busy: dict[Connection, object] = {}  # connection -> the submission it grades
+        self._next_position = None  # shared by the processes: the next submission to take
+        self._batch: list = []  # the submissions of the grade() under way
+        self._running: set[Connection] = set()  # processes that may still take one of them
+        self._grading: dict[Connection, object] = {}  # connection -> the submission it grades
         self._zygotes: list = []  # started ahead by sandbox.start_zygotes, for these processes
 
     def __enter__(self) -> GradingPool:
         cpus = sorted(os.sched_getaffinity(0))
         context = multiprocessing.get_context("fork")
+        self._next_position = context.Value("q", 0)
         for index in range(self.count):
             ours, theirs = context.Pipe()
             process = context.Process(target=_serve,
-                                      args=(theirs, index, self.kit, cpus[index % len(cpus)], self.options),
+                                      args=(theirs, index, self.kit, cpus[index % len(cpus)], self._next_position,
+                                            self.options),
                                       name=f"grader-{index + 1}", daemon=True)
             process.start()
             theirs.close()
@@ -125,44 +149,51 @@ class GradingPool:
     def grade(self, submissions: Iterable) -> Iterator[tuple[object, object]]:
         """(submission, StudentResult) for each submission, in the order they finish.
 
-        Each submission needs `student_id` and `notebook`. The first ones go out to the
-        processes at once, in this call: they grade while the caller gets ready to
-        record (imports nbgrader, say) before it asks for the first result. Iterating
-        raises GraderError when a process reports one (or ends without a word); the pool
-        is then of no more use.
+        Each submission needs `student_id` and `notebook`. Grading starts in this call,
+        and the processes take one submission after another themselves: they grade
+        while the caller does other things (imports nbgrader, records a result) before
+        it asks for the next result. Iterating raises GraderError when a process reports
+        one (or ends without a word); the pool is then of no more use. One grade() at a
+        time: iterate it to the end before the next.
         """
-        waiting = deque(submissions)
+        if self._running:
+            raise RuntimeError("this pool is still grading the submissions of the last grade() call")
+        self._batch = list(submissions)
+        self._next_position.value = 0
+        tasks = [(submission.student_id, submission.notebook) for submission in self._batch]
         for connection in self._connections:
-            if waiting:
-                self._busy[connection] = self._send(connection, waiting.popleft())
-        return self._results(waiting)
+            try:
+                connection.send(tasks)
+            except OSError:  # the process has ended: its last words (or its end) are read below
+                pass
+        self._running = set(self._connections)
+        return self._results()
 
-    def _results(self, waiting: deque) -> Iterator[tuple[object, object]]:
-        busy = self._busy
-        while busy:
-            for connection in wait(list(busy)):
-                submission = busy.pop(connection)
+    def _results(self) -> Iterator[tuple[object, object]]:
+        running, grading, batch = self._running, self._grading, self._batch
+        while running:
+            for connection in wait(list(running)):
                 try:
-                    kind, payload = connection.recv()
+                    kind, *payload = connection.recv()
                 except (EOFError, OSError):
-                    raise GraderError(f"a grading process ended while grading {submission.student_id}") from None
-                if kind == "grader_error":
-                    raise GraderError(payload)
-                # The next submission goes out first: the process grades it while the
-                # caller records this result.
-                if waiting:
-                    busy[connection] = self._send(connection, waiting.popleft())
-                yield submission, payload
-
-    @staticmethod
-    def _send(connection: Connection, submission):
-        connection.send((submission.student_id, submission.notebook))
-        return submission
+                    submission = grading.get(connection)
+                    during = f" while grading {submission.student_id}" if submission is not None else ""
+                    raise GraderError(f"a grading process ended{during}") from None
+                if kind == "started":
+                    grading[connection] = batch[payload[0]]
+                elif kind == "result":
+                    del grading[connection]
+                    position, result = payload
+                    yield batch[position], result
+                elif kind == "done":
+                    running.discard(connection)
+                else:  # "grader_error"
+                    raise GraderError(payload[0])
 
     def stop(self) -> None:
         """End every grading process; each closes its workers first. Safe to call twice."""
         for connection, process in zip(self._connections, self._processes):
-            if connection in self._busy:
+            if connection in self._running:
                 process.terminate()  # interrupted while grading: SIGTERM, caught in _serve
             else:
                 try:
@@ -177,4 +208,4 @@ class GradingPool:
         for connection in self._connections:
             connection.close()
         sandbox.wait_for_zygotes(self._zygotes)
-        self._processes, self._connections, self._busy, self._zygotes = [], [], {}, []
+        self._processes, self._connections, self._running, self._grading, self._zygotes = [], [], set(), {}, []

@@ -4,6 +4,7 @@ submission once, and a failure on the instructor's side stops the run with its m
 from __future__ import annotations
 
 import dataclasses
+import time
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -77,12 +78,29 @@ def test_one_zygote_started_ahead_serves_every_process_and_ends_with_the_pool(ki
     assert zygote.popen.returncode is not None
 
 
-def test_grading_begins_when_grade_is_called_not_when_results_are_asked_for(kit):
-    """The command readies the gradebook between `grade()` and its first result: the
-    processes already grade meanwhile, so a result waits on the pipe before anyone has
-    asked for one."""
+def test_the_processes_take_every_submission_without_waiting_for_the_caller(kit):
+    """The command readies the gradebook between `grade()` and its first result, and
+    records each result as it comes: the processes do not wait for it. Here one process
+    takes the third of three submissions (so it has graded the first two) before anyone
+    has asked for a result, and all three results are there when asked for."""
+    stub = config.release_notebook(ASSIGNMENT)
     with GradingPool(kit, 1) as pool:
-        graded = pool.grade([submission("a", config.release_notebook(ASSIGNMENT))])
-        (connection,) = pool._connections
-        assert connection.poll(120), "no result arrived without asking"
-        assert [(sub.student_id, result.score) for sub, result in graded] == [("a", 0.0)]
+        graded = pool.grade([submission(name, stub) for name in ("a", "b", "c")])
+        deadline = time.monotonic() + 120
+        while pool._next_position.value < 3 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert pool._next_position.value == 3, "the process waited to be asked for a result"
+        assert sorted((sub.student_id, result.score) for sub, result in graded) == [("a", 0.0), ("b", 0.0), ("c", 0.0)]
+
+
+def test_a_pool_grades_one_batch_at_a_time(kit):
+    """A second grade() while the first is still under way would mix their submissions:
+    it is refused; once the first has been iterated to the end, the next one runs."""
+    stub = config.release_notebook(ASSIGNMENT)
+    with GradingPool(kit, 2) as pool:
+        first = pool.grade([submission("a", stub)])
+        with pytest.raises(RuntimeError, match="still grading"):
+            pool.grade([submission("b", stub)])
+        assert [sub.student_id for sub, _ in first] == ["a"]
+        second = pool.grade([submission("b", stub), submission("c", stub)])
+        assert sorted(sub.student_id for sub, _ in second) == ["b", "c"]
