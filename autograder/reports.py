@@ -42,8 +42,20 @@ def update(course_dir: Path, assignment: str, results: list[StudentResult]) -> N
     report["students"] = dict(sorted(report["students"].items()))
     path.parent.mkdir(parents=True, exist_ok=True)
     partial = path.with_suffix(".json.partial")
-    partial.write_text(json.dumps(report, indent=2) + "\n")
+    partial.write_text(dumps(report))
     os.replace(partial, path)
+
+
+def dumps(report: dict) -> str:
+    """The report as JSON with one student per line.
+
+    The file is written again after every student: indented JSON (Python's own encoder,
+    not its C one) made that a few seconds of the command's time for a class of 300,
+    taken from the grading processes' CPUs.
+    """
+    students = ",\n".join(f"  {json.dumps(student_id)}: {json.dumps(entry)}"
+                          for student_id, entry in report["students"].items())
+    return f'{{"assignment": {json.dumps(report["assignment"])}, "students": {{\n{students}\n}}}}\n'
 
 
 def read(path: Path) -> dict:

@@ -8,7 +8,7 @@ import json
 
 import pytest
 
-from autograder import export
+from autograder import export, reports
 from autograder.reports import ReportError
 from autograder.results import PartResult, StudentResult, report_json
 
@@ -122,6 +122,19 @@ def test_load_report_round_trip(report, tmp_path):
     path = tmp_path / "report.json"
     path.write_text(json.dumps(report))
     assert export.load_report(path) == report
+
+
+def test_the_grader_writes_its_report_one_student_per_line(tmp_path):
+    """The grader's report (written again after every student) is JSON with one line per
+    student, in the order of their ids, and reads back as the results it was given."""
+    alice = StudentResult("alice", parts={"q1": part("q1", 3, 3, "passed")})
+    bob = StudentResult("bob", parts={"q1": part("q1", 0, 3, "failed", 'said "no",\nthen stopped')})
+    reports.update(tmp_path, "ps1_mdp_review", [bob])
+    reports.update(tmp_path, "ps1_mdp_review", [alice])
+    text = reports.report_path(tmp_path, "ps1_mdp_review").read_text()
+    assert [line.split(":")[0].strip() for line in text.splitlines()[1:3]] == ['"alice"', '"bob"']
+    assert len(text.splitlines()) == 4
+    assert reports.load(tmp_path, "ps1_mdp_review") == report_json("ps1_mdp_review", [alice, bob])
 
 
 @pytest.mark.parametrize(
