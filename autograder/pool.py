@@ -21,12 +21,13 @@ the reference's program, is loaded once, before), and run only the grader's own 
 students' code runs in their sandboxed workers, forked by the zygote that the parent
 started for them all with `sandbox.start_zygotes`, each process on a socket of its own
 (without one started ahead, each process starts its own zygote). A process that
-is told to stop (the parent's interrupt, or its exit) first closes its workers, so none
-is left behind.
+is told to stop (the parent's interrupt, its exit, or its end, however it comes) first
+closes its workers, so none is left behind.
 """
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
 import os
 import signal
@@ -39,6 +40,7 @@ from .grader import AssignmentKit, Grader, GraderError
 
 # How long a grading process may take to close its workers once told to stop.
 STOP_SECONDS = 15.0
+PR_SET_PDEATHSIG = 1
 
 
 class _Stopped(BaseException):
@@ -62,7 +64,24 @@ def _taken(next_position, count: int) -> Iterator[int]:
         yield position
 
 
-def _serve(connection: Connection, index: int, kit: AssignmentKit, cpu: int, next_position, options: dict) -> None:
+def _end_with_parent(parent_ends: list[Connection]) -> None:
+    """Make this grading process end (by SIGTERM, so its workers are closed first) when
+    the command that forked it does, however it ends: killed outright, say.
+
+    The fork copied the command's own ends of the pipes; with them open here, a process
+    waiting for its next batch would never see the command gone.
+    """
+    for end in parent_ends:
+        end.close()
+    parent = os.getppid()
+    if ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0) != 0:
+        raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG)")
+    if os.getppid() != parent:  # it ended before the line above
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+def _serve(connection: Connection, index: int, kit: AssignmentKit, cpu: int, next_position, options: dict,
+           parent_ends: list[Connection]) -> None:
     """A grading process: for each batch of (student_id, notebook) received, grade the
     submissions it takes (see `_taken`) and send back their results.
 
@@ -76,6 +95,7 @@ def _serve(connection: Connection, index: int, kit: AssignmentKit, cpu: int, nex
     grader = None
     try:
         signal.signal(signal.SIGTERM, _raise_stopped)
+        _end_with_parent(parent_ends)
         grader = Grader(kit, cpu=cpu, **options)
         grader.warm_up()
         while (batch := connection.recv()) is not None:
@@ -134,7 +154,7 @@ class GradingPool:
             ours, theirs = context.Pipe()
             process = context.Process(target=_serve,
                                       args=(theirs, index, self.kit, cpus[index % len(cpus)], self._next_position,
-                                            self.options),
+                                            self.options, [ours, *self._connections]),
                                       name=f"grader-{index + 1}", daemon=True)
             process.start()
             theirs.close()

@@ -356,22 +356,36 @@ def still_running(processes: dict[int, tuple[str, int]]) -> list[int]:
     return alive
 
 
+def as_from_a_terminal() -> None:
+    """In the command's process before it starts: Ctrl-C does what it does in a terminal.
+    A command started in the background of a shell script (as a CI job may run these
+    tests) inherits SIGINT ignored, and Python then never raises KeyboardInterrupt."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def slow_class(tmp_path: Path) -> Path:
+    """Five submissions, s1 to s5, all stubs but s3, whose notebook sleeps two minutes."""
+    submissions = tmp_path / "submissions"
+    submissions.mkdir()
+    for student in ("s1", "s2", "s4", "s5"):
+        (submissions / f"{student}.ipynb").write_bytes(stub())
+    (submissions / "s3.ipynb").write_bytes(edited(Submission("slow", edits=[add_code_cell(QL, SLOW)]), tmp_path))
+    return submissions
+
+
 @pytest.mark.parametrize("workers", [1, 2])
 def test_an_interrupted_run_keeps_what_it_graded(tmp_path, workers):
     """Ctrl-C while s3 (whose notebook sleeps) is graded: every student graded before it
     stays in the gradebook and the report, the command exits 130 with a message, and no
     process of the grader (grading processes, zygotes, workers) is left. With one grading
     process that is s1 and s2; with two, the others finish while s3 sleeps."""
-    submissions = tmp_path / "submissions"
-    submissions.mkdir()
-    for student in ("s1", "s2", "s4", "s5"):
-        (submissions / f"{student}.ipynb").write_bytes(stub())
-    (submissions / "s3.ipynb").write_bytes(edited(Submission("slow", edits=[add_code_cell(QL, SLOW)]), tmp_path))
+    submissions = slow_class(tmp_path)
     course = tmp_path / "course"
     graded_first = {"s1", "s2"} if workers == 1 else {"s1", "s2", "s4", "s5"}
     process = subprocess.Popen([sys.executable, "-m", "autograder", "grade", ASSIGNMENT, str(submissions),
                                 "--course", str(course), "--workers", str(workers)], cwd=REPO_ROOT,
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               preexec_fn=as_from_a_terminal)
     try:
         deadline = time.monotonic() + 180
         while time.monotonic() < deadline and process.poll() is None:
@@ -398,3 +412,27 @@ def test_an_interrupted_run_keeps_what_it_graded(tmp_path, workers):
     while still_running(tree) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not still_running(tree), "processes of the grader outlived it"
+
+
+def test_a_command_killed_outright_leaves_no_process_behind(tmp_path):
+    """SIGKILL gives the command no chance to stop anything: its grading processes (one
+    grading s3, whose notebook sleeps, one waiting for more work) end with it, closing
+    their workers, and the zygote ends after them."""
+    course = tmp_path / "course"
+    process = subprocess.Popen([sys.executable, "-m", "autograder", "grade", ASSIGNMENT, str(slow_class(tmp_path)),
+                                "--course", str(course), "--workers", "2"], cwd=REPO_ROOT,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 180
+        path = course / "reports" / f"{ASSIGNMENT}.json"
+        while time.monotonic() < deadline and not (path.exists() and len(json.loads(path.read_text())["students"]) == 4):
+            time.sleep(0.2)
+        tree = process_tree(process.pid)
+        assert any(uid in sandbox.UID_RANGE for _, uid in tree.values()), "no worker is grading s3"
+    finally:
+        process.kill()
+        process.wait()
+    deadline = time.monotonic() + 30
+    while still_running(tree) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not still_running(tree), "processes of the grader outlived the command"
