@@ -40,7 +40,8 @@ from .grader import AssignmentKit, Grader, GraderError
 
 # How long a grading process may take to close its workers once told to stop.
 STOP_SECONDS = 15.0
-PR_SET_PDEATHSIG = 1
+
+PR_SET_PDEATHSIG = 1  # prctl(2): the signal this process gets when its parent ends
 
 
 class _Stopped(BaseException):
@@ -73,10 +74,9 @@ def _end_with_parent(parent_ends: list[Connection]) -> None:
     """
     for end in parent_ends:
         end.close()
-    parent = os.getppid()
     if ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0) != 0:
         raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG)")
-    if os.getppid() != parent:  # it ended before the line above
+    if os.getppid() != multiprocessing.parent_process().pid:  # it ended before the line above
         os.kill(os.getpid(), signal.SIGTERM)
 
 
