@@ -141,9 +141,7 @@ class GradingPool:
         self._processes: list[multiprocessing.Process] = []
         self._connections: list[Connection] = []
         self._next_position = None  # shared by the processes: the next submission to take
-        self._batch: list = []  # the submissions of the grade() under way
-        self._running: set[Connection] = set()  # processes that may still take one of them
-        self._grading: dict[Connection, object] = {}  # connection -> the submission it grades
+        self._running: set[Connection] = set()  # processes still at work on grade()'s submissions
         self._zygotes: list = []  # started ahead by sandbox.start_zygotes, for these processes
 
     def __enter__(self) -> GradingPool:
@@ -178,19 +176,20 @@ class GradingPool:
         """
         if self._running:
             raise RuntimeError("this pool is still grading the submissions of the last grade() call")
-        self._batch = list(submissions)
+        batch = list(submissions)
         self._next_position.value = 0
-        tasks = [(submission.student_id, submission.notebook) for submission in self._batch]
+        tasks = [(submission.student_id, submission.notebook) for submission in batch]
         for connection in self._connections:
             try:
                 connection.send(tasks)
             except OSError:  # the process has ended: its last words (or its end) are read below
                 pass
         self._running = set(self._connections)
-        return self._results()
+        return self._results(batch)
 
-    def _results(self) -> Iterator[tuple[object, object]]:
-        running, grading, batch = self._running, self._grading, self._batch
+    def _results(self, batch: list) -> Iterator[tuple[object, object]]:
+        running = self._running
+        grading: dict[Connection, object] = {}  # connection -> the submission it grades
         while running:
             for connection in wait(list(running)):
                 try:
@@ -228,4 +227,4 @@ class GradingPool:
         for connection in self._connections:
             connection.close()
         sandbox.wait_for_zygotes(self._zygotes)
-        self._processes, self._connections, self._running, self._grading, self._zygotes = [], [], set(), {}, []
+        self._processes, self._connections, self._running, self._zygotes = [], [], set(), []

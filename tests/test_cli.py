@@ -356,6 +356,23 @@ def still_running(processes: dict[int, tuple[str, int]]) -> list[int]:
     return alive
 
 
+def wait_for_report(course: Path, count: int, process: subprocess.Popen, seconds: float = 180) -> None:
+    """Until the command's report holds `count` students (or the command has ended)."""
+    path = course / "reports" / f"{ASSIGNMENT}.json"
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline and process.poll() is None:
+        if path.exists() and len(json.loads(path.read_text())["students"]) >= count:
+            return
+        time.sleep(0.2)
+
+
+def wait_until_ended(processes: dict[int, tuple[str, int]], seconds: float) -> None:
+    """Until none of `processes` is still running, for at most `seconds`."""
+    deadline = time.monotonic() + seconds
+    while still_running(processes) and time.monotonic() < deadline:
+        time.sleep(0.1)
+
+
 def as_from_a_terminal() -> None:
     """In the command's process before it starts: Ctrl-C does what it does in a terminal.
     A command started in the background of a shell script (as a CI job may run these
@@ -387,12 +404,7 @@ def test_an_interrupted_run_keeps_what_it_graded(tmp_path, workers):
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                preexec_fn=as_from_a_terminal)
     try:
-        deadline = time.monotonic() + 180
-        while time.monotonic() < deadline and process.poll() is None:
-            path = course / "reports" / f"{ASSIGNMENT}.json"
-            if path.exists() and len(json.loads(path.read_text())["students"]) >= len(graded_first):
-                break
-            time.sleep(0.2)
+        wait_for_report(course, len(graded_first), process)
         assert process.poll() is None, process.communicate()
         time.sleep(2)  # s3's notebook is running by now
         tree = process_tree(process.pid)
@@ -408,9 +420,7 @@ def test_an_interrupted_run_keeps_what_it_graded(tmp_path, workers):
     assert set(report(course)["students"]) == graded_first
     assert scores(course) == {student: 0.0 for student in graded_first}
     assert set(summary_lines(stdout)) == graded_first
-    deadline = time.monotonic() + 10  # the zygotes end once their grading processes have gone
-    while still_running(tree) and time.monotonic() < deadline:
-        time.sleep(0.1)
+    wait_until_ended(tree, 10)  # the zygotes end once their grading processes have gone
     assert not still_running(tree), "processes of the grader outlived it"
 
 
@@ -423,16 +433,11 @@ def test_a_command_killed_outright_leaves_no_process_behind(tmp_path):
                                 "--course", str(course), "--workers", "2"], cwd=REPO_ROOT,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        deadline = time.monotonic() + 180
-        path = course / "reports" / f"{ASSIGNMENT}.json"
-        while time.monotonic() < deadline and not (path.exists() and len(json.loads(path.read_text())["students"]) == 4):
-            time.sleep(0.2)
+        wait_for_report(course, 4, process)
         tree = process_tree(process.pid)
         assert any(uid in sandbox.UID_RANGE for _, uid in tree.values()), "no worker is grading s3"
     finally:
         process.kill()
         process.wait()
-    deadline = time.monotonic() + 30
-    while still_running(tree) and time.monotonic() < deadline:
-        time.sleep(0.1)
+    wait_until_ended(tree, 30)
     assert not still_running(tree), "processes of the grader outlived the command"
