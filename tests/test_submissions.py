@@ -65,8 +65,9 @@ def test_course_layout_takes_a_renamed_notebook_and_skips_checkpoints(tmp_path):
 
 
 def test_course_layout_errors(tmp_path):
-    """A course without submitted/, a student without a submission, and a folder with
-    several notebooks none of which is <assignment>.ipynb each say what was expected."""
+    """A course without submitted/ and a student without a submission each say what was
+    expected; a student's folder with several notebooks none of which is
+    <assignment>.ipynb is not graded, says why, and the others are still graded."""
     with pytest.raises(SubmissionPathError, match=r"no nbgrader submissions folder .*<student_id>"):
         collect(A, [], course_dir=tmp_path)
     write(tmp_path / "submitted" / "alice" / A / f"{A}.ipynb")
@@ -74,8 +75,11 @@ def test_course_layout_errors(tmp_path):
         collect(A, [], student="zoe", course_dir=tmp_path)
     write(tmp_path / "submitted" / "bob" / A / "a.ipynb")
     write(tmp_path / "submitted" / "bob" / A / "b.ipynb")
-    with pytest.raises(SubmissionPathError, match=r"several notebooks and none is ps1_mdp_review.ipynb: a.ipynb, b"):
-        collect(A, [], course_dir=tmp_path)
+    found = collect(A, [], course_dir=tmp_path)
+    assert ids(found) == ["alice"]
+    [bob] = found.not_graded
+    assert bob.student_id == "bob"
+    assert "several notebooks and none is ps1_mdp_review.ipynb: a.ipynb, b.ipynb" in bob.reason
 
 
 def test_course_layout_with_no_submission_of_this_assignment(tmp_path):
@@ -171,10 +175,16 @@ def test_folder_of_student_folders(tmp_path):
 
 
 def test_folder_of_canvas_files_inside_a_wrapper_folder(tmp_path):
-    """Canvas file names name their student wherever the files sit."""
+    """Canvas file names name their students at the top level of the folder given; a
+    folder around them is one entry, so it is read as one student's folder holding two
+    notebooks: not graded, with a reason that says to give the class's folder itself."""
     write(tmp_path / "download" / "all" / f"doejane_1_2_{A}.ipynb")
     write(tmp_path / "download" / "all" / f"smithjohn_3_4_{A}.ipynb")
-    assert ids(collect(A, [tmp_path / "download"])) == ["doejane_1", "smithjohn_3"]
+    assert ids(collect(A, [tmp_path / "download" / "all"])) == ["doejane_1", "smithjohn_3"]
+    wrapped = collect(A, [tmp_path / "download"])
+    assert ids(wrapped) == []
+    assert [(n.student_id, "a folder of a whole class is given as the path itself" in n.reason)
+            for n in wrapped.not_graded] == [("all", True)]
 
 
 def test_ids_are_sanitised():
@@ -194,16 +204,24 @@ def test_invalid_explicit_student():
 
 
 def test_duplicate_ids_name_both_files(tmp_path):
-    """Two notebooks of one student (here differing only in case, as a macOS disk would
-    merge them) are an error naming both files."""
+    """Two submissions of one student (here differing only in case, as a macOS disk would
+    merge them) are neither graded, each naming the other; a student's folder holding two
+    notebooks is not graded and names both; the run goes on for everyone else."""
     first = write(tmp_path / "Alice.ipynb")
     second = write(tmp_path / "more" / "alice.ipynb")
-    with pytest.raises(SubmissionPathError, match=r"two notebooks for student 'alice': .*Alice.ipynb and .*/alice"):
-        collect(A, [first, second])
+    bob = write(tmp_path / "bob.ipynb")
+    found = collect(A, [first, second, bob])
+    assert ids(found) == ["bob"]
+    assert [(n.origin, n.student_id) for n in found.not_graded] == [(str(first), "Alice"), (str(second), "alice")]
+    assert all(n.reason.startswith("two submissions for student") for n in found.not_graded)
+    assert str(second) in found.not_graded[0].reason and str(first) in found.not_graded[1].reason
     write(tmp_path / "moodle" / "Jane Doe_5_assignsubmission_file_" / "a.ipynb")
     write(tmp_path / "moodle" / "Jane Doe_5_assignsubmission_file_" / "b.ipynb")
-    with pytest.raises(SubmissionPathError, match=r"two notebooks for student 'Jane_Doe_5'.*a.ipynb and .*b.ipynb"):
-        collect(A, [tmp_path / "moodle"])
+    write(tmp_path / "moodle" / "John Roe_6_assignsubmission_file_" / "a.ipynb")
+    found = collect(A, [tmp_path / "moodle"])
+    assert ids(found) == ["John_Roe_6"]
+    [jane] = found.not_graded
+    assert jane.student_id == "Jane_Doe_5" and "several notebooks (a.ipynb, b.ipynb)" in jane.reason
 
 
 @pytest.mark.parametrize(
