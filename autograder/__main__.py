@@ -84,7 +84,9 @@ def grade(args) -> int:
         raise UsageError(str(error)) from None
     with open_submissions(args.assignment, args.paths, student=args.student, course_dir=args.course) as submissions:
         if not submissions:
-            print(f"no submissions of {args.assignment} found", file=sys.stderr)
+            print(f"no submissions of {args.assignment} to grade", file=sys.stderr)
+            print_not_graded(submissions.not_graded)
+            write_json(args, [], submissions.not_graded)
             return 0
         processes = min(args.workers, len(submissions))
         # Their imports run while this process imports the grader.
@@ -111,8 +113,8 @@ def grade(args) -> int:
             print(f"grader error (nothing was scored for the affected submission): {error}", file=sys.stderr)
             return 1
     print_summary(results, kit)
-    if args.json:
-        args.json.write_text(json.dumps(report_json(args.assignment, results), indent=2) + "\n")
+    print_not_graded(submissions.not_graded)
+    write_json(args, results, submissions.not_graded)
     if interrupted:
         print(f"\ninterrupted: {len(results)} of {len(submissions)} submissions were graded; "
               "their grades are saved, the rest were not touched", file=sys.stderr)
@@ -169,6 +171,24 @@ def print_summary(results, kit) -> None:
     for result in sorted(results, key=lambda r: r.student_id):
         cells = "  ".join(f"{result.parts[p].status:<14}" for p in part_ids)
         print(f"{result.student_id:<{width}}  {result.score:>4g}/{result.max_score:<4g}  {cells}")
+
+
+def print_not_graded(not_graded) -> None:
+    """List, after the table, every submission found that was not graded and why
+    (nothing when all were graded), so that no student is left out unseen."""
+    if not not_graded:
+        return
+    print(f"\nnot graded ({len(not_graded)}):")
+    for item in not_graded:
+        print(f"  {item.student_id or '(no id)'}: {item.origin}: {item.reason}")
+
+
+def write_json(args, results, not_graded) -> None:
+    """With --json, write the scores and, under "not_graded", the submissions not graded."""
+    if args.json:
+        document = report_json(args.assignment, results)
+        document["not_graded"] = [item.to_json() for item in not_graded]
+        args.json.write_text(json.dumps(document, indent=2) + "\n")
 
 
 # --- export --------------------------------------------------------------------

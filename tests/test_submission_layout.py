@@ -4,12 +4,16 @@ Each test stages what a motivated student could put inside their own submission 
 name it) and checks that it changes nothing for anyone else: ids come only from the
 top level the instructor's tool made, links are refused, and whatever is not graded is
 listed with its reason while the others are graded. These tests only find files
-(collect()); none grades.
+(collect()), and one runs the command on submissions none of which can be graded, so
+that nothing is graded anywhere here.
 """
 
 from __future__ import annotations
 
+import json
 import os
+import subprocess
+import sys
 import zipfile
 from pathlib import Path
 
@@ -226,3 +230,27 @@ def test_a_students_wrong_file_is_listed(tmp_path):
     found = collect(A, [tmp_path / "canvas"])
     assert ids(found) == ["doejane_1"]
     assert refused(found) == {"smithjohn_3": "not a notebook (.ipynb)"}
+
+
+def test_the_command_lists_what_it_did_not_grade(tmp_path):
+    """`grade` on a folder whose every submission is refused (a student folder with two
+    notebooks, a linked notebook) exits 0 without grading, prints each one not graded
+    with its reason in the summary, and writes them under "not_graded" with --json."""
+    write(tmp_path / "class" / "alice" / "a.ipynb")
+    write(tmp_path / "class" / "alice" / "b.ipynb")
+    (tmp_path / "class" / "bob.ipynb").symlink_to(a_solution(tmp_path))
+    report = tmp_path / "scores.json"
+    completed = subprocess.run(
+        [sys.executable, "-m", "autograder", "grade", A, str(tmp_path / "class"), "--course", str(tmp_path / "course"),
+         "--json", str(report)],
+        cwd=Path(__file__).resolve().parent.parent, capture_output=True, text=True, timeout=120)
+    assert completed.returncode == 0, completed.stderr
+    lines = completed.stdout.splitlines()
+    assert "not graded (2):" in lines
+    assert any(line.startswith("  alice: ") and "several notebooks (a.ipynb, b.ipynb)" in line for line in lines)
+    assert any(line.startswith("  bob: ") and "symbolic link" in line for line in lines)
+    document = json.loads(report.read_text())
+    assert document["students"] == {}
+    assert [(item["student_id"], item["origin"]) for item in document["not_graded"]] == [
+        ("alice", str(tmp_path / "class" / "alice")), ("bob", str(tmp_path / "class" / "bob.ipynb"))]
+    assert not (tmp_path / "course" / "autograded").exists()
