@@ -21,6 +21,7 @@ from .notebook import Assignment, Program, SubmissionError, build_program, build
 from .results import PartResult, StudentResult
 from .sandbox import Limits, SandboxError, StudentException, Worker, WorkerError, WorkerTimeout, on_cpus
 from .session import WorkerSession
+from .worker_copy import worker_files
 
 # Any single request to the reference must answer within this many seconds.
 REFERENCE_TIMEOUT = 120.0
@@ -115,7 +116,7 @@ class Grader:
             worker, self._spare = self._spare or self._launch(name), self._launch(name)
         else:
             worker = self._launch(name)
-        files = {notebook.name: notebook.read_bytes()} if notebook is not None else None
+        files = worker_files(notebook)  # the notebook without its outputs, bounded in size
         self._starting = worker  # so that stop() ends it even while its program runs
         try:
             self._check_not_stopped()
