@@ -31,6 +31,7 @@ SKIPPED_NAMES = ("__MACOSX",)
 COURSE_FOLDERS = frozenset({"source", "release", "submitted", "autograded", "feedback", "exports", "reports"})
 
 ONE_NOTEBOOK = "keep one notebook in it and grade again"
+NOT_A_NOTEBOOK = "not a notebook (.ipynb)"
 
 
 @dataclass(frozen=True)
@@ -38,7 +39,7 @@ class Found:
     """A submission found: its notebook, or (notebook None) why it is not graded.
 
     origin: where it is, for messages (a path, or `archive.zip:member`).
-    student_id: whose it is; None when its name says nobody's.
+    student_id: whose it is; None when its name says nobody's (never with a notebook).
     found_in: the folder given (or the extraction folder), set by submissions.collect.
     """
 
@@ -76,7 +77,10 @@ def from_tree(tree: Tree, assignment: str, *, is_archive: bool = False) -> list[
     found = []
     for entry in entries(root):
         found += _from_entry(tree, entry, assignment)
-    return found
+    # A student's file that is not a notebook is worth a line only when it is all they
+    # handed in (Moodle adds an onlinetext file beside each notebook, for one).
+    ids_with_more = {item.student_id for item in found if item.reason != NOT_A_NOTEBOOK}
+    return [item for item in found if item.reason != NOT_A_NOTEBOOK or item.student_id not in ids_with_more]
 
 
 def course_submitted(folder: Path) -> Path | None:
@@ -118,7 +122,7 @@ def _from_entry(tree: Tree, entry: Path, assignment: str) -> list[Found]:
         return [Found(origin, student_id, reason="a zip inside a folder of submissions is not opened: "
                                                  "give the zip itself as a path")]
     if id_from_lms_name(entry.name):
-        return [Found(origin, student_id, reason="not a notebook (.ipynb)")]
+        return [Found(origin, student_id, reason=NOT_A_NOTEBOOK)]
     return []
 
 

@@ -22,7 +22,7 @@ only that student's submission (a folder or zip never renames anyone).
 Whatever is found but cannot be graded does not stop the run: it is listed, with the
 reason, in `Submissions.not_graded` (the command prints it in its summary). That holds
 symbolic and hard links, a student's folder with no notebook or with several, a name
-that gives no id, and two submissions with one id (compared case-insensitively, as a
+that gives no id, and two notebooks with one id (compared case-insensitively, as a
 macOS or Windows disk would): which of the two is the real one is the instructor's
 call, not the grader's, so neither is graded. A path that holds nothing to grade at all
 is an error (SubmissionPathError) that says what was expected.
@@ -181,16 +181,17 @@ def _only(found: list[Found], student: str) -> list[Found]:
 
 
 def _split_duplicates(found: list[Found]) -> Submissions:
-    """The Submissions of `found`: each notebook whose id no other submission shares is
+    """The Submissions of `found`: each notebook whose id no other notebook shares is
     graded; two or more with one id are all not graded, each naming the others, since
-    grading either silently would be a guess."""
+    grading either silently would be a guess. What was refused on the way is listed
+    with its reason, and stops no notebook of the same id from being graded."""
     by_id: dict[str, list[Found]] = defaultdict(list)
     for item in found:
-        if item.student_id is not None:
+        if item.notebook is not None:
             by_id[item.student_id.casefold()].append(item)
     graded, not_graded = [], []
     for item in found:
-        same = by_id[item.student_id.casefold()] if item.student_id is not None else [item]
+        same = by_id[item.student_id.casefold()] if item.notebook is not None else [item]
         if len(same) > 1:
             others = " and ".join(other.origin for other in same if other is not item)
             not_graded.append(NotGraded(item.origin, item.student_id,

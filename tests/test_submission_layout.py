@@ -222,9 +222,23 @@ def test_two_zips_with_one_student(tmp_path):
         assert all("two submissions for student 'Vic_Tim_123'" in item.reason for item in found.not_graded)
 
 
+def test_a_refused_copy_does_not_block_the_real_one(tmp_path):
+    """A student's notebook in one folder and a refused entry of the same id (a link) in
+    another: the notebook is graded, the link is listed; only two notebooks clash."""
+    write(tmp_path / "first" / "vic.ipynb")
+    (tmp_path / "second").mkdir()
+    (tmp_path / "second" / "vic.ipynb").symlink_to(a_solution(tmp_path))
+    found = collect(A, [tmp_path / "first", tmp_path / "second"])
+    assert ids(found) == ["vic"] and found[0].notebook == tmp_path / "first" / "vic.ipynb"
+    assert [(item.origin, "symbolic link" in item.reason) for item in found.not_graded] == [
+        (str(tmp_path / "second" / "vic.ipynb"), True)]
+
+
 def test_a_students_wrong_file_is_listed(tmp_path):
-    """An LMS-named file that is not a notebook (a student who handed in a .py) is listed."""
+    """An LMS-named file that is not a notebook (a student who handed in a .py) is listed,
+    unless its student handed in a notebook too (a text entry beside it, say)."""
     write(tmp_path / "canvas" / f"doejane_1_2_{A}.ipynb")
+    write(tmp_path / "canvas" / "doejane_1_3_onlinetext.html", "<p>hi</p>")
     write(tmp_path / "canvas" / "smithjohn_3_4_answers.py", "print(1)")
     write(tmp_path / "canvas" / "readme.txt", "not anyone's")
     found = collect(A, [tmp_path / "canvas"])
