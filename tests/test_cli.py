@@ -181,7 +181,8 @@ def test_a_folder_and_a_notebook_are_graded_on_two_workers(folder_run):
 def test_the_json_file_has_exactly_the_documented_shape(folder_run):
     root, _, _ = folder_run
     document = json.loads((root / "scores.json").read_text())
-    assert set(document) == {"assignment", "students"} and document["assignment"] == ASSIGNMENT
+    assert set(document) == {"assignment", "students", "not_graded"} and document["assignment"] == ASSIGNMENT
+    assert document["not_graded"] == []
     assert set(document["students"]) == set(STUDENTS)
     for student, entry in document["students"].items():
         assert set(entry) == {"score", "max_score", "parts"}, student
