@@ -6,9 +6,9 @@ Everything below one entry of that top level is one student's own, and the rules
 make sure it stays so:
 
 * the layout is read from the top level alone: nbgrader's when the folder is named
-  `submitted`, or is a course folder (it holds `submitted/` beside nothing but
-  nbgrader's own folders, `COURSE_FOLDERS`); else every top-level entry is one
-  student's submission. No folder inside a student's submission can change that;
+  `submitted`, or is a course folder (it holds `submitted/` and nbgrader's gradebook or
+  configuration, or nothing but nbgrader's own folders); else every top-level entry is
+  one student's submission. No folder inside a student's submission can change that;
 * the id is the top-level entry's (`submission_ids.id_of_entry`), never a name inside;
 * a student's submission is one notebook: a folder holding none, or several, is not
   graded, and says so; so are symbolic links (which could point at any file the grader
@@ -29,6 +29,8 @@ from .submission_ids import id_from_lms_name, id_of_entry, sanitise_id
 SKIPPED_NAMES = ("__MACOSX",)
 #: The folders nbgrader (and this grader) keep in a course folder beside submitted/.
 COURSE_FOLDERS = frozenset({"source", "release", "submitted", "autograded", "feedback", "exports", "reports"})
+#: Files that only nbgrader puts in a course folder.
+COURSE_FILES = ("gradebook.db", "nbgrader_config.py")
 
 ONE_NOTEBOOK = "keep one notebook in it and grade again"
 NOT_A_NOTEBOOK = "not a notebook (.ipynb)"
@@ -84,12 +86,15 @@ def from_tree(tree: Tree, assignment: str, *, is_archive: bool = False) -> list[
 
 
 def course_submitted(folder: Path) -> Path | None:
-    """`folder/submitted` if `folder` is an nbgrader course folder, else None: it must
-    stand beside nothing but nbgrader's folders (files, a gradebook for one, do not
-    count), so that a student's folder named `submitted` next to others' is a student's."""
+    """`folder/submitted` if `folder` is an nbgrader course folder, else None: one that
+    holds nbgrader's own files (`COURSE_FILES`), or whose other folders all have
+    nbgrader's names; so a student's folder named `submitted` beside others' folders is
+    a student's. Its submitted/ may be a link: the course folder is the instructor's."""
     submitted = folder / "submitted"
-    if submitted.is_symlink() or not submitted.is_dir():
+    if not submitted.is_dir():
         return None
+    if any((folder / name).is_file() for name in COURSE_FILES):
+        return submitted
     if any(entry.is_dir() and entry.name not in COURSE_FOLDERS or entry.suffix.lower() == ".ipynb"
            for entry in entries(folder)):
         return None

@@ -140,8 +140,9 @@ def test_a_student_folder_named_submitted_is_a_student(tmp_path):
 
 
 def test_a_course_folder_is_read_as_nbgrader_layout(tmp_path):
-    """A course folder (submitted/ beside nbgrader's own folders and files) is graded
-    from submitted/ only: the notebooks in source/ and autograded/ are nobody's."""
+    """A course folder (submitted/ beside nbgrader's own folders, or with its gradebook)
+    is graded from submitted/ only: the notebooks in source/, autograded/ and a folder
+    of the instructor's own are nobody's."""
     course = tmp_path / "course"
     write(course / "submitted" / "alice" / A / f"{A}.ipynb")
     write(course / "autograded" / "alice" / A / f"{A}.ipynb")
@@ -149,6 +150,8 @@ def test_a_course_folder_is_read_as_nbgrader_layout(tmp_path):
     write(course / "gradebook.db", "")
     found = collect(A, [course])
     assert ids(found) == ["alice"] and found.not_graded == []
+    write(course / "notes" / "lecture.ipynb")  # a folder of the instructor's own beside them
+    assert ids(collect(A, [course])) == ["alice"]
 
 
 def test_moodle_folder_holding_another_students_folder(tmp_path):
