@@ -196,7 +196,8 @@ def student_notebook(tree: Tree, folder: Path, assignment: str, student_id: str 
     `<assignment>.ipynb`, or else the only notebook there (a student who renamed it);
     several others are not graded. Empty when the folder holds no notebook."""
     expected = folder / f"{assignment}.ipynb"
-    candidates = [path for path in entries(folder) if path.suffix.lower() == ".ipynb"]
+    candidates = [path for path in entries(folder)
+                  if path.suffix.lower() == ".ipynb" and (path.is_symlink() or path.is_file())]
     if expected in candidates:
         candidates = [expected]
     if len(candidates) > 1:
