@@ -53,7 +53,7 @@ import weakref
 from pathlib import Path
 from typing import Any
 
-from . import protocol
+from . import cgroups, protocol
 from .config import AUTOGRADER_DIR, COURSE_DIR, REPO_ROOT, SOLUTIONS_DIR, TORCH_PRELOAD
 
 KiB, MiB, GiB = 1024, 1024**2, 1024**3
@@ -72,16 +72,23 @@ CLEAN_ENVIRONMENT = {"PATH": SAFE_PATH, "LANG": "C.UTF-8", "LC_ALL": "C.UTF-8", 
 
 @dataclasses.dataclass(frozen=True)
 class Limits:
-    """What one worker may use. Each limit applies to every process of the worker."""
+    """What one worker may use.
+
+    Memory and processes are limited for the worker as a whole where the machine has
+    cgroups (see cgroups.py); everywhere they are also resource limits of each process.
+    """
 
     memory_bytes: int = 2 * GiB
-    """Address space per process (RLIMIT_AS); past it allocations fail with MemoryError."""
+    """Resident memory of all the worker's processes together (the cgroup's limit: past it
+    the kernel kills one of them), and the address space of each (RLIMIT_AS: past it an
+    allocation fails with a MemoryError the student can read)."""
     cpu_seconds: int = 900
     """CPU time of the whole worker life (RLIMIT_CPU); past it the kernel kills the worker."""
     file_bytes: int = 16 * MiB
     """Largest file the worker may write (RLIMIT_FSIZE); larger writes fail."""
     processes: int = 64
-    """Processes and threads of the worker's uid (RLIMIT_NPROC): contains fork bombs."""
+    """Processes and threads of the worker (the cgroup's pids.max, the sandbox's own two
+    processes included) and of its uid (RLIMIT_NPROC): contains fork bombs."""
     open_files: int = 256
     """Open file descriptors per process (RLIMIT_NOFILE)."""
     output_bytes: int = 64 * KiB
@@ -314,9 +321,10 @@ class _Process:
     Kept apart from Worker so a finalizer can kill it without keeping the Worker alive.
     """
 
-    def __init__(self, popen: subprocess.Popen, namespaces: bool):
+    def __init__(self, popen: subprocess.Popen, namespaces: bool, group: cgroups.Group | None = None):
         self.popen = popen
         self.namespaces = namespaces
+        self.group = group  # removed once every process of the worker is gone
         self.init_pidfd = None  # the worker's pid-1 process, seen from outside its namespace
         self.lock = threading.Lock()  # close() may kill from another thread
 
@@ -332,7 +340,7 @@ class _Process:
             self.init_pidfd = None  # kill() then signals the outside process; its death kills init
 
     def kill(self) -> None:
-        """SIGKILL everything and wait until it is gone.
+        """SIGKILL everything, wait until it is gone, then remove the worker's control groups.
 
         With namespaces the init is killed first: the kernel then kills every process in
         its pid namespace, and the outside process exits only once init is reaped, so when `wait`
@@ -340,6 +348,13 @@ class _Process:
         """
         with self.lock:
             self._kill()
+            if self.group is not None:
+                self.group.remove()
+                self.group = None
+
+    def oom_kills(self) -> int | None:
+        """How many of the worker's processes the kernel killed for memory; None without a cgroup."""
+        return None if self.group is None else self.group.oom_kills()
 
     def _kill(self) -> None:
         if self.popen.returncode is None:
@@ -683,6 +698,7 @@ class Worker:
         self._program_ran = False
         self._lock = threading.Lock()
         self._busy = self._released = False
+        self._group_problem: str | None = None
 
     # -------------------------------------------------------- life cycle
 
@@ -700,24 +716,42 @@ class Worker:
         if self._namespace_problem:
             self._warn_fallback()
         workdir = f"/tmp/{self.name}" if self._namespace_problem is None else self._make_fallback_folder()
+        group = self._make_group()
         ours, theirs = _pipes()
         output, theirs["output"] = os.pipe()
         self._started_at = time.monotonic()
         try:
-            popen = _zygote(self.preload).spawn(self._config(workdir), self._environment(workdir), theirs)
+            popen = _zygote(self.preload).spawn(self._config(workdir, group), self._environment(workdir), theirs)
         except BaseException:
             for fd in [*ours.values(), output]:
                 os.close(fd)
+            if group is not None:
+                group.remove()
             raise
         finally:
             for fd in theirs.values():
                 os.close(fd)
-        self._process = _Process(popen, namespaces=self._namespace_problem is None)
+        self._process = _Process(popen, namespaces=self._namespace_problem is None, group=group)
         self._finalizer = weakref.finalize(self, self._process.kill)
         self._fds = ours
         os.set_blocking(ours["requests"], False)
         self._drain = _OutputDrain(output, self.limits.output_bytes)
         self._drain.start()
+
+    def _make_group(self) -> cgroups.Group | None:
+        """The worker's control groups (None where the machine has none: the isolation line says why).
+
+        Its cpuset holds only the CPU the worker is given (where this process may use that CPU)."""
+        self._group_problem = cgroups.problem()
+        cpu = self.cpu if self.cpu is not None and self.cpu in os.sched_getaffinity(0) else None
+        try:
+            group = cgroups.create(self.limits.memory_bytes, self.limits.processes, cpu)
+        except OSError as error:
+            self._group_problem = f"the kernel refused the worker's cgroup: {error.strerror or error}"
+            warnings.warn(f"the {self.name} worker has per-process limits only ({self._group_problem})",
+                          SandboxWarning, stacklevel=3)
+            return None
+        return group
 
     def _warn_fallback(self) -> None:
         """Never degrade silently: say what is missing, in a warning and later in `isolation`."""
@@ -728,9 +762,10 @@ class Worker:
         warnings.warn(f"the {self.name} worker runs WITHOUT namespaces ({self._namespace_problem}): "
                       "resource limits only, the protected folders are not hidden", SandboxWarning, stacklevel=3)
 
-    def _config(self, workdir) -> dict:
+    def _config(self, workdir, group: cgroups.Group | None = None) -> dict:
         """What worker_main.py's `run` needs to know (the zygote has protocol.py's source)."""
         return {
+            "cgroup": list(group.folders) if group is not None else [],
             "isolate": self._namespace_problem is None,
             "uid": self.uid, "gid": self.uid,
             "hide": self.protected_paths,
@@ -808,7 +843,8 @@ class Worker:
         self.start_seconds = time.monotonic() - self._started_at
         if self._process.namespaces:
             self._process.find_init()
-        self.isolation = describe_isolation(hello, self._namespace_problem, self.limits)
+        self.isolation = describe_isolation(hello, self._namespace_problem, self.limits,
+                                            group=self._process.group, group_problem=self._group_problem)
         if self.uid is not None and hello.get("uid") != self.uid:
             self._stop(SandboxError("wrong uid"))
             raise SandboxError(f"the worker runs as uid {hello.get('uid')}, not {self.uid}")
@@ -1017,7 +1053,7 @@ class Worker:
         """How the worker ended, read from its init's report on the status pipe."""
         try:
             self._process.popen.wait(timeout=5)
-            error = _death(_read_status(self._fds["status"]), self.limits)
+            error = _death(_read_status(self._fds["status"]), self.limits, self._process.oom_kills())
             if self._closed:
                 error = WorkerDied(f"the {self.name} worker was closed while it was answering")
         except subprocess.TimeoutExpired:  # still running: the student's code closed the grader's pipe
@@ -1048,8 +1084,12 @@ def _read_status(fd) -> dict:
     return report if isinstance(report, dict) else {}
 
 
-def _death(report: dict, limits: Limits) -> WorkerDied:
-    """A WorkerDied that says how the worker ended: a signal, the CPU limit, memory, an exit."""
+def _death(report: dict, limits: Limits, oom_kills: int | None = None) -> WorkerDied:
+    """A WorkerDied that says how the worker ended: a signal, the CPU limit, memory, an exit.
+
+    oom_kills: the kernel's count of processes of the worker's cgroup it killed for memory
+    (None without a cgroup: then a kill with a large peak is taken for one).
+    """
     cpu = report.get("cpu_seconds") or 0.0
     rss = report.get("max_rss_bytes") or 0
     number = report.get("signal")
@@ -1058,7 +1098,10 @@ def _death(report: dict, limits: Limits) -> WorkerDied:
         if number == signal.SIGXCPU or number == signal.SIGKILL and cpu >= limits.cpu_seconds - 1:
             return WorkerDied(f"the worker used up its CPU time ({limits.cpu_seconds} s) and was killed ({name})",
                               signal=number)
-        if number in (signal.SIGKILL, signal.SIGABRT, signal.SIGSEGV, signal.SIGBUS) \
+        if number == signal.SIGKILL and oom_kills:
+            return WorkerDied(f"the worker's processes together ran out of memory ({_size(limits.memory_bytes)} "
+                              f"for the whole worker) and the kernel killed it ({name})", "memory", signal=number)
+        if number in (signal.SIGKILL, signal.SIGABRT, signal.SIGSEGV, signal.SIGBUS) and oom_kills is None \
                 and rss >= limits.memory_bytes // 2:
             return WorkerDied(f"the worker ran out of memory and was killed ({name}; peak "
                               f"{rss / MiB:.0f} MiB of {limits.memory_bytes / MiB:.0f} MiB)", "memory", signal=number)
@@ -1122,8 +1165,12 @@ def _size(nbytes: int) -> str:
     return f"{nbytes} bytes"
 
 
-def describe_isolation(hello: dict, problem: str | None, limits: Limits) -> str:
-    """What was in force, from the worker's own report: namespaces, uid, hidden paths, limits."""
+def describe_isolation(hello: dict, problem: str | None, limits: Limits, *, group: cgroups.Group | None = None,
+                       group_problem: str | None = None) -> str:
+    """What was in force, from the worker's own report: namespaces, uid, hidden paths, limits.
+
+    group: the worker's control groups (None: the limits are rlimits only, for `group_problem`).
+    """
     parts = []
     if hello.get("namespaces"):
         parts.append("private mount, network, IPC and pid namespaces")
@@ -1143,10 +1190,22 @@ def describe_isolation(hello: dict, problem: str | None, limits: Limits) -> str:
         if hello.get("readonly_failures"):
             readonly += f" (not: {', '.join(hello['readonly_failures'])})"
         parts.append(readonly)
-    output_bytes = limits.output_bytes
-    limits = hello.get("limits", {})  # as the worker read them back with getrlimit
-    parts.append("limits: " + ", ".join([
-        f"memory {_size(limits.get('RLIMIT_AS', 0))}", f"cpu {limits.get('RLIMIT_CPU')} s",
-        f"file size {_size(limits.get('RLIMIT_FSIZE', 0))}", f"processes {limits.get('RLIMIT_NPROC')}",
-        f"open files {limits.get('RLIMIT_NOFILE')}", f"output {_size(output_bytes)}"]))
+    parts.append(_describe_limits(hello, limits, group, group_problem))
     return "; ".join(parts)
+
+
+def _describe_limits(hello: dict, limits: Limits, group: cgroups.Group | None, group_problem: str | None) -> str:
+    """The "limits:" part of the isolation line: the cgroup's (for the worker as a whole),
+    or "rlimits only" and why, then each process's as the worker read them back."""
+    rlimits = hello.get("limits", {})  # as the worker read them back with getrlimit
+    per_process = ", ".join([
+        f"cpu {rlimits.get('RLIMIT_CPU')} s", f"file size {_size(rlimits.get('RLIMIT_FSIZE', 0))}",
+        f"processes {rlimits.get('RLIMIT_NPROC')} of its uid", f"open files {rlimits.get('RLIMIT_NOFILE')}",
+        f"output {_size(limits.output_bytes)}"])
+    address_space = _size(rlimits.get("RLIMIT_AS", 0))
+    if group is None:
+        return f"limits: rlimits only ({group_problem}): memory {address_space} per process, {per_process}"
+    whole = f"cgroup {group.version} memory {_size(limits.memory_bytes)} for the whole worker, pids {limits.processes}"
+    if group.has_cpuset:
+        whole += f", cpuset CPU {hello.get('cpu')}"
+    return f"limits: {whole}; per process: address space {address_space}, {per_process}"

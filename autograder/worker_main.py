@@ -11,10 +11,12 @@ The zygote imports the heavy libraries (numpy, matplotlib, rlcourse, and torch f
 assignments that use it) once, as the grader's user, runs no student code ever, and
 forks one process per worker a grading process asks for, on a socket of that process's
 own that also carries the worker's pipes. A fork costs milliseconds where importing
-torch costs seconds of CPU. The forked process (like `unshare --fork`) leaves the
-grader's session, enters new mount, network, IPC and pid namespaces and forks again;
-that child is pid 1 of the new pid namespace, mounts its own /proc, and goes on as
-below. The encoding comes as protocol.py's source in the zygote's settings and is loaded
+torch costs seconds of CPU. The forked process joins the worker's control groups
+(memory and processes counted for the worker as a whole), dies with the zygote, and the
+zygote kills it when the grading process that asked for it is gone. Then (like
+`unshare --fork`) it leaves the grader's session, enters new mount, network, IPC and pid
+namespaces and forks again; that child is pid 1 of the new pid namespace, mounts its
+own /proc, and goes on as below. The encoding comes as protocol.py's source in the zygote's settings and is loaded
 as a module once, in the zygote, so grader and worker share one copy of it.
 
 What happens, in order:
@@ -26,11 +28,11 @@ What happens, in order:
 2. fork. The parent stays behind as a tiny init: it reaps orphans and, when the worker
    ends, writes how it ended (exit code or signal, CPU time, peak memory) on the status
    pipe. When it exits the kernel kills everything left in the pid namespace.
-3. confine the child: resource limits, no_new_privs, and an unprivileged uid/gid.
+3. confine the child: resource limits, no_new_privs, the grader's CPU (if it named
+   one), a seccomp filter, and an unprivileged uid/gid.
 4. preload the assignment's libraries (numpy, rlcourse, torch with one thread), so their
-   import time is not charged to the student (a forked worker has them already); move to
-   the grader's CPU, if it named one; cap what Python prints; say hello with the facts
-   of the isolation.
+   import time is not charged to the student (a forked worker has them already); cap
+   what Python prints; say hello with the facts of the isolation.
 5. run the program (the notebook's code cells, in one namespace, each cell's exception
    recorded and skipped), then answer requests until told to stop or the grader is gone.
 
@@ -109,55 +111,114 @@ def serve_zygote(settings):
     descriptors attached (the worker's ends of the request, reply and status pipes, and
     the write end of its output pipe). The answer, on the same socket, is {"pid": ...}
     with a pidfd attached, by which the grader watches and kills the new process. A
-    socket that its grading process closes (or leaves behind, by exiting) is closed here;
-    the zygote ends when none is left.
+    socket that its grading process closes (or leaves behind, by exiting, even killed
+    outright) is closed here, and the workers forked for it are killed and their control
+    groups removed: no worker outlives the process that asked for it. The zygote ends
+    when no socket is left.
     """
     preload(settings["preload"])
     protocol = load_protocol(settings["protocol_source"])  # compiled once, not in every worker
     controls = [socket.socket(fileno=fd) for fd in settings["fds"]]
+    workers = {}  # pid -> (its control socket, its control group folders), until reaped
+    leftovers = []  # control group folders of killed workers, removed once their processes are gone
     while controls:
-        reap()
+        for pid in reap():
+            workers.pop(pid, None)
+        leftovers = remove_groups(leftovers)
         for control in select.select(controls, [], [], 1.0)[0]:
             try:
                 message, fds, _, _ = socket.recv_fds(control, 1 << 22, 4)
             except OSError:
                 message, fds = b"", []
             if not message:  # its grading process is gone
+                leftovers += end_workers_of(control, workers)
                 control.close()
                 controls.remove(control)
                 continue
+            request = json.loads(message)
+            zygote = os.getpid()
             pid = os.fork()
             if pid == 0:
                 for each in controls:
                     each.close()
-                spawned(json.loads(message), fds, protocol)
+                spawned(request, fds, protocol, zygote)
+            workers[pid] = (control, request["config"].get("cgroup", []))
             for fd in fds:
                 os.close(fd)
             pidfd = os.pidfd_open(pid)  # before the next reap(), so the pid cannot be reused yet
             try:
                 socket.send_fds(control, [json.dumps({"pid": pid}).encode()], [pidfd])
             except OSError:
+                leftovers += end_workers_of(control, workers)
                 control.close()
                 controls.remove(control)
             finally:
                 os.close(pidfd)
+    remove_groups(leftovers, seconds=5)
     os._exit(0)
 
 
+def end_workers_of(control, workers):
+    """SIGKILL the workers forked for `control` (their inits die with them, and with each
+    init its pid namespace); returns their control group folders, to remove once empty.
+    A pid in `workers` is not reaped yet, so it still names that worker."""
+    folders = []
+    for pid, (owner, groups) in list(workers.items()):
+        if owner is control:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            workers[pid] = (None, groups)
+            folders += groups
+    return folders
+
+
+def remove_groups(folders, seconds=0.0):
+    """Remove the control group folders whose processes are gone (trying for up to
+    `seconds`); returns those still in use. The grader removes its workers' groups itself;
+    this is for the workers of a grading process that ended without doing so."""
+    deadline = time.monotonic() + seconds
+    while True:
+        left = []
+        for folder in folders:
+            try:
+                os.rmdir(folder)
+            except FileNotFoundError:
+                pass
+            except OSError:
+                left.append(folder)  # EBUSY: a process of it is still dying
+        if not left or time.monotonic() >= deadline:
+            return left
+        reap()
+        folders = left
+        time.sleep(0.02)
+
+
 def reap():
-    """Collect the zygote's ended children (the grader watches them through pidfds)."""
+    """Collect the zygote's ended children (the grader watches them through pidfds); their pids."""
+    pids = []
     while True:
         try:
             pid, _ = os.waitpid(-1, os.WNOHANG)
         except ChildProcessError:
-            return
+            return pids
         if pid == 0:
-            return
+            return pids
+        pids.append(pid)
 
 
-def spawned(request, fds, protocol):
-    """A freshly forked process: become the worker's sandbox, then run it. Never returns."""
+def spawned(request, fds, protocol, zygote):
+    """A freshly forked process: become the worker's sandbox, then run it. Never returns.
+
+    Before anything else it joins the worker's control groups (made by the grader) and
+    asks to be killed when the zygote dies, so no process of the worker is ever outside
+    its limits or outlives the zygote.
+    """
     try:
+        config = request["config"]
+        join_groups(config.get("cgroup", []))
+        die_with_parent(pid=zygote)
         requests, replies, status, output = fds
         os.setsid()  # out of the grader's session and process group, like start_new_session
         null = os.open(os.devnull, os.O_RDONLY)
@@ -168,7 +229,6 @@ def spawned(request, fds, protocol):
             os.close(fd)
         os.environ.clear()
         os.environ.update(request["environment"])
-        config = request["config"]
         config["fds"] = {"requests": requests, "replies": replies, "status": status}
         if config["isolate"]:
             enter_namespaces(config)
@@ -178,6 +238,23 @@ def spawned(request, fds, protocol):
     os._exit(70)
 
 
+def join_groups(folders):
+    """Move this process into each control group folder (every process it starts follows)."""
+    for folder in folders:
+        with open(os.path.join(folder, "cgroup.procs"), "w") as procs:
+            procs.write(str(os.getpid()))
+
+
+def die_with_parent(pid=None, pidfd=None):
+    """SIGKILL this process when its parent ends: the parent is `pid`, or the process of
+    `pidfd` where the parent lies outside this process's pid namespace. If the parent
+    ended before the request took effect, end now."""
+    libc().prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    gone = os.getppid() != pid if pidfd is None else bool(select.select([pidfd], [], [], 0)[0])
+    if gone:
+        os._exit(0)
+
+
 def enter_namespaces(config):
     """New mount, IPC, network and pid namespaces, as `unshare --fork --kill-child
     --mount-proc` gives them: this process stays outside and waits; its child, pid 1
@@ -185,13 +262,16 @@ def enter_namespaces(config):
     if libc().unshare(CLONE_NEWNS | CLONE_NEWIPC | CLONE_NEWNET | CLONE_NEWPID) != 0:
         code = ctypes.get_errno()
         raise OSError(code, f"unshare: {os.strerror(code)}")
+    outside = os.pidfd_open(os.getpid())  # its pid means nothing inside the new namespace
     child = os.fork()
     if child:
+        os.close(outside)
         for fd in [*config["fds"].values(), 0, 1, 2]:
             os.close(fd)  # only the namespace's processes hold the grader's pipes
         _, status = os.waitpid(child, 0)
         os._exit(os.waitstatus_to_exitcode(status) & 0xFF)
-    libc().prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)  # --kill-child: gone when the outside one is
+    die_with_parent(pidfd=outside)  # --kill-child: gone when the outside one is
+    os.close(outside)
     mount(None, "/", None, MS_REC | MS_PRIVATE)
     mount("proc", "/proc", "proc", MS_NOSUID | MS_NODEV | MS_NOEXEC)
 
@@ -388,10 +468,15 @@ def supervise(worker_pid, config):
 
 
 def confine(config):
-    """Resource limits, no_new_privs, the unprivileged uid and the working folder.
+    """Resource limits, no_new_privs, the CPU, the seccomp filter, the unprivileged uid and
+    the working folder.
 
     The limits come first, while we may still lower the hard limits and before the uid
-    changes; the uid changes last, since afterwards nothing can be raised again.
+    changes; the uid changes last, since afterwards nothing can be raised again. The
+    limits of the worker as a whole (memory, processes, the cpuset) are its control
+    groups', joined by `spawned`; RLIMIT_AS stays per process, so that one allocation
+    too large for the worker fails with a MemoryError the student can read rather than
+    a kill.
     """
     limits = config["limits"]
     cpu = limits["cpu_seconds"]
@@ -411,7 +496,8 @@ def confine(config):
         pass
     if libc().prctl(PR_SET_NO_NEW_PRIVS, 1, 0, 0, 0) != 0:
         raise OSError(ctypes.get_errno(), "prctl(PR_SET_NO_NEW_PRIVS)")
-    seccomp = forbid_new_namespaces()
+    cpu = pin_to_cpu(config.get("cpu"))  # before the filter, which refuses sched_setaffinity
+    seccomp = install_seccomp()
     if config["uid"] is not None:
         os.setgroups([])
         os.setgid(config["gid"])
@@ -420,34 +506,40 @@ def confine(config):
     for fd in (config["fds"]["requests"], config["fds"]["replies"]):
         os.set_inheritable(fd, False)  # the student's subprocesses do not get the grader's pipes
     return {"uid": os.getuid(), "gid": os.getgid(), "groups": os.getgroups(), "no_new_privs": no_new_privs(),
-            "capabilities": effective_capabilities(), "seccomp": seccomp,
+            "capabilities": effective_capabilities(), "seccomp": seccomp, "cpu": cpu,
             "limits": {name: resource.getrlimit(getattr(resource, name))[0]
                        for name in ("RLIMIT_AS", "RLIMIT_CPU", "RLIMIT_FSIZE", "RLIMIT_NPROC", "RLIMIT_NOFILE")}}
 
 
-# The audit architecture seccomp reports, and its syscall numbers (clone, unshare, setns, clone3).
+# The audit architecture seccomp reports, and the numbers of the syscalls the filter looks at.
 AUDIT_ARCH = {"x86_64": 0xC000003E, "aarch64": 0xC00000B7}
-SYSCALLS = {0xC000003E: (56, 272, 308, 435), 0xC00000B7: (220, 97, 268, 435)}
+SYSCALLS = {
+    0xC000003E: {"clone": 56, "unshare": 272, "setns": 308, "clone3": 435, "add_key": 248, "request_key": 249,
+                 "keyctl": 250, "sched_setaffinity": 203, "setsid": 112},
+    0xC00000B7: {"clone": 220, "unshare": 97, "setns": 268, "clone3": 435, "add_key": 217, "request_key": 218,
+                 "keyctl": 219, "sched_setaffinity": 122, "setsid": 157},
+}
 CLONE_NEW_FLAGS = 0x7E020000  # CLONE_NEWNS, NEWCGROUP, NEWUTS, NEWIPC, NEWUSER, NEWPID, NEWNET
 EPERM, ENOSYS = 1, 38
+# What the student's processes may never call, and the error they get instead:
+DENIED = (
+    ("unshare", EPERM), ("setns", EPERM),  # namespaces of their own (clone's flags are checked apart)
+    ("clone3", ENOSYS),  # its flags lie in memory a filter cannot read; glibc then falls back to clone
+    # The uid's kernel keyring outlives the worker, and uids are reused: a note left there
+    # would reach a later student.
+    ("add_key", EPERM), ("request_key", EPERM), ("keyctl", EPERM),
+    # The worker stays on the CPU the grader gave it, in the session (and so the scheduler
+    # autogroup) it was started in: it cannot take CPU time from another grading process.
+    ("sched_setaffinity", EPERM), ("setsid", EPERM),
+)
+SECCOMP_SUMMARY = "no new namespaces, no keyring, no sched_setaffinity, no setsid"
 
 
-def forbid_new_namespaces():
-    """A seccomp filter: the student's processes cannot make namespaces of their own.
-
-    An unprivileged user namespace would give the student's code capabilities inside it,
-    and with them the kernel's less-travelled code (netfilter, mounts), a common way out
-    of sandboxes. The masks would hold (inherited mounts are locked), but the surface is
-    not worth having. Refused: unshare, setns, clone with a CLONE_NEW* flag, and clone3
-    (whose flags a filter cannot read; glibc then falls back to clone). Syscalls of
-    another ABI (i386, x32), which use other numbers, are refused too. Returns what was
-    installed, or None on an architecture the table does not know.
-    """
-    arch = AUDIT_ARCH.get(os.uname().machine)
-    if arch not in SYSCALLS:
-        return None
-    clone, unshare, setns, clone3 = SYSCALLS[arch]
-    # Classic BPF: (opcode, jump if true, jump if false, constant); a jump skips that many instructions.
+def seccomp_program(arch):
+    """The filter as classic BPF instructions (opcode, jump if true, jump if false, constant);
+    a jump skips that many instructions. Syscalls of another ABI (i386, x32), which use
+    other numbers, are refused."""
+    numbers = SYSCALLS[arch]
     load, jeq, jge, jset, ret = 0x20, 0x15, 0x35, 0x45, 0x06
     allow, deny = 0x7FFF0000, 0x00050000  # SECCOMP_RET_ALLOW, SECCOMP_RET_ERRNO | errno
     program = [
@@ -455,13 +547,32 @@ def forbid_new_namespaces():
         (jeq, 1, 0, arch), (ret, 0, 0, deny | ENOSYS),
         (load, 0, 0, 0),  # the syscall number
         (jge, 0, 1, 0x40000000), (ret, 0, 0, deny | ENOSYS),  # x32 numbers
-        (jeq, 0, 1, unshare), (ret, 0, 0, deny | EPERM),
-        (jeq, 0, 1, setns), (ret, 0, 0, deny | EPERM),
-        (jeq, 0, 1, clone3), (ret, 0, 0, deny | ENOSYS),
-        (jeq, 0, 3, clone), (load, 0, 0, 16),  # clone's flags: the low half of its first argument
+    ]
+    for name, error in DENIED:
+        program += [(jeq, 0, 1, numbers[name]), (ret, 0, 0, deny | error)]
+    program += [
+        (jeq, 0, 3, numbers["clone"]), (load, 0, 0, 16),  # clone's flags: the low half of its first argument
         (jset, 0, 1, CLONE_NEW_FLAGS), (ret, 0, 0, deny | EPERM),
         (ret, 0, 0, allow),
     ]
+    return program
+
+
+def install_seccomp():
+    """A seccomp filter that refuses the student's processes the syscalls of DENIED, and
+    clone with a CLONE_NEW* flag.
+
+    Namespaces: an unprivileged user namespace would give the student's code capabilities
+    inside it, and with them the kernel's less-travelled code (netfilter, mounts), a
+    common way out of sandboxes. The masks would hold (inherited mounts are locked), but
+    the surface is not worth having. The keyring, the CPU and the session: see DENIED.
+    Returns what was installed (SECCOMP_SUMMARY), or None on an architecture the table
+    does not know.
+    """
+    arch = AUDIT_ARCH.get(os.uname().machine)
+    if arch not in SYSCALLS:
+        return None
+    program = seccomp_program(arch)
     code = b"".join(struct.pack("HBBI", *instruction) for instruction in program)
     filters = ctypes.create_string_buffer(code, len(code))
 
@@ -471,7 +582,7 @@ def forbid_new_namespaces():
     fprog = Program(len(program), ctypes.addressof(filters))
     if libc().prctl(PR_SET_SECCOMP, SECCOMP_MODE_FILTER, ctypes.byref(fprog), 0, 0) != 0:
         raise OSError(ctypes.get_errno(), "prctl(PR_SET_SECCOMP)")
-    return "no new namespaces"
+    return SECCOMP_SUMMARY
 
 
 def no_new_privs():
@@ -621,7 +732,6 @@ class Server:
             started = time.perf_counter()
             preload(self.config["preload"])
             self.facts["import_seconds"] = time.perf_counter() - started
-            self.facts["cpu"] = pin_to_cpu(self.config.get("cpu"))
         except BaseException as error:
             self.send({"hello": {"problem": f"could not import: {type(error).__name__}: {error}"[:MESSAGE_CHARS]}})
             os._exit(1)
