@@ -270,3 +270,46 @@ def test_killing_the_grading_process_outright_ends_every_process_of_its_worker()
     while time.monotonic() < deadline and any(os.path.exists(group) for group in groups):
         time.sleep(0.1)
     assert not any(os.path.exists(group) for group in groups), groups
+
+
+# ---------------------------------------------------------------- cgroup v2, on a stand-in tree
+
+
+def test_cgroup_v2_groups_get_their_limits_and_count_kills_from_memory_events(tmp_path, monkeypatch):
+    """Where a v2 hierarchy can hand memory, pids and cpuset to a child, a worker's group is
+    one folder with memory.max, memory.swap.max, pids.max and cpuset.cpus written, its kills
+    are read from memory.events, and remove() takes the folder away. (A folder tree stands
+    in for the kernel's files: this machine's v2 hierarchy has no controllers.)"""
+    (tmp_path / "grader").mkdir()
+    (tmp_path / "grader" / "cgroup.controllers").write_text("cpuset cpu io memory pids\n")
+    (tmp_path / "grader" / "cgroup.subtree_control").write_text("")
+    found, why = cgroups._find_v2([(str(tmp_path), "cgroup2", {"rw"})], {"": "/grader"})
+    assert why == "" and found.version == "v2"
+    assert (tmp_path / "grader" / "cgroup.subtree_control").read_text() == "+memory +pids +cpuset"
+    monkeypatch.setattr(cgroups, "support", lambda: found)
+
+    mkdir = os.mkdir
+
+    def mkdir_with_swap(path, mode=0o777):  # the kernel fills a new group's folder with its files
+        mkdir(path, mode)
+        Path(path, "memory.swap.max").write_text("max\n")
+
+    monkeypatch.setattr(cgroups.os, "mkdir", mkdir_with_swap)
+    group = cgroups.create(512 * MiB, 16, cpu=1)
+    folder = Path(group.folders[0])
+    assert group.folders == (str(folder),) and folder.parent == tmp_path / "grader" and group.has_cpuset
+    assert [(folder / name).read_text() for name in ("memory.max", "memory.swap.max", "pids.max", "cpuset.cpus")] \
+        == [str(512 * MiB), "0", "16", "1"]
+    assert group.oom_kills() == 0
+    (folder / "memory.events").write_text("low 0\nhigh 0\nmax 7\noom 2\noom_kill 2\noom_group_kill 0\n")
+    assert group.oom_kills() == 2
+    for child in folder.iterdir():
+        child.unlink()  # the kernel's files go with the folder; a stand-in's must go first
+    assert group.remove() and not folder.exists()
+
+
+def test_cgroup_v2_without_controllers_falls_back_and_says_why(tmp_path):
+    """A v2 hierarchy with no memory controller (a hybrid machine's) is not used, and the reason is given."""
+    (tmp_path / "cgroup.controllers").write_text("\n")
+    found, why = cgroups._find_v2([(str(tmp_path), "cgroup2", {"rw"})], {"": "/"})
+    assert found is None and why == "cgroup v2 has no memory and pids controllers here"
