@@ -233,6 +233,57 @@ def test_the_kernel_keyring_is_closed_so_no_note_reaches_a_later_worker(monkeypa
     assert (left, asked, found) == ("Operation not permitted",) * 3
 
 
+LEFTOVERS = """
+import ctypes, os, socket
+libc = ctypes.CDLL(None, use_errno=True)
+KEY, IPC_CREAT = 0x5EED, 0o1000
+held = []
+
+def leave_things():
+    segment = libc.shmget(KEY, 4096, IPC_CREAT | 0o666)  # SysV shared memory outlives its process
+    for path in ("/tmp/note", "/dev/shm/note"):
+        with open(path, "w") as note:
+            note.write("answers")
+    listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    listener.bind("\\0note")
+    listener.listen()
+    held.append(listener)
+    return segment >= 0
+
+def find_things():
+    found = []
+    if libc.shmget(KEY, 0, 0) >= 0:
+        found.append("shared memory")
+    found += [path for path in ("/tmp/note", "/dev/shm/note") if os.path.exists(path)]
+    probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        probe.connect("\\0note")
+        found.append("abstract socket")
+    except OSError:
+        pass
+    return found
+"""
+
+
+@needs_root
+@needs_namespaces
+def test_nothing_else_a_worker_leaves_reaches_a_later_worker_of_the_same_uid(monkeypatch):
+    """SysV shared memory, files in /tmp and /dev/shm and an abstract socket left by one
+    worker are gone for a later worker of the same uid: they lived in the first worker's
+    own IPC, mount and network namespaces, which ended with it."""
+    uid = 62211
+    if sandbox._account_exists(uid):
+        pytest.skip("an account uses the test's uid")
+    monkeypatch.setattr(sandbox, "_allocate_uid", lambda: uid)
+    with Worker(Limits(setup_seconds=30), preload=()) as first:
+        first.start([LEFTOVERS])
+        assert function(first, "leave_things") is True
+        assert function(first, "find_things") == ["shared memory", "/tmp/note", "/dev/shm/note", "abstract socket"]
+    with Worker(Limits(setup_seconds=30), preload=()) as later:
+        later.start([LEFTOVERS])
+        assert function(later, "find_things") == []
+
+
 # ---------------------------------------------------------------- the grading process killed
 
 
