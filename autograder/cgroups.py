@@ -146,7 +146,13 @@ def _write(path: str, value: str) -> None:
 
 
 def _find_v2(mounts, own) -> tuple[Support | None, str]:
-    """cgroup v2 where this process's group can give memory and pids to a child, or why not."""
+    """cgroup v2 where memory and pids can be had for a child group, or why not.
+
+    The workers' groups go under the grader's own group where it can hand them the
+    controllers. Where it cannot, because processes live in it (v2 lets only a group
+    without processes of its own hand controllers down), they go beside it, under its
+    parent: the parent hands them down already, or the grader's group would not have them.
+    """
     points = [point for point, kind, _ in mounts if kind == "cgroup2"]
     if not points or "" not in own:
         return None, "no cgroup v2 hierarchy"
@@ -160,8 +166,10 @@ def _find_v2(mounts, own) -> tuple[Support | None, str]:
     wanted = [name for name in ("memory", "pids", "cpuset") if name in available]
     try:
         _write(os.path.join(base, "cgroup.subtree_control"), " ".join(f"+{name}" for name in wanted))
-    except OSError as error:  # EBUSY: the grader's own group holds processes (the "no internal processes" rule)
-        return None, f"cgroup v2 cannot hand its controllers to a child group ({error.strerror})"
+    except OSError as error:
+        if error.errno != errno.EBUSY or os.path.normpath(points[0]) == base:
+            return None, f"cgroup v2 cannot hand its controllers to a child group ({error.strerror})"
+        base = os.path.dirname(base)
     return Support("v2", {name: base for name in wanted}, {name: points[0] for name in wanted}), ""
 
 

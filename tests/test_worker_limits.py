@@ -8,6 +8,7 @@ killed outright while its worker sleeps.
 
 from __future__ import annotations
 
+import errno
 import os
 import re
 import signal
@@ -357,6 +358,23 @@ def test_cgroup_v2_groups_get_their_limits_and_count_kills_from_memory_events(tm
     for child in folder.iterdir():
         child.unlink()  # the kernel's files go with the folder; a stand-in's must go first
     assert group.remove() and not folder.exists()
+
+
+def test_cgroup_v2_groups_go_beside_a_grader_group_that_holds_processes(tmp_path, monkeypatch):
+    """Where the grader's own v2 group holds processes (the kernel then refuses to hand its
+    controllers down, EBUSY), the workers' groups go under its parent, which hands them down."""
+    (tmp_path / "slice" / "grader").mkdir(parents=True)
+    (tmp_path / "slice" / "grader" / "cgroup.controllers").write_text("memory pids\n")
+    write = cgroups._write
+
+    def busy_grader_group(path, value):
+        if path.endswith("grader/cgroup.subtree_control"):
+            raise OSError(errno.EBUSY, os.strerror(errno.EBUSY))
+        write(path, value)
+
+    monkeypatch.setattr(cgroups, "_write", busy_grader_group)
+    found, why = cgroups._find_v2([(str(tmp_path), "cgroup2", {"rw"})], {"": "/slice/grader"})
+    assert why == "" and found.bases == {"memory": str(tmp_path / "slice"), "pids": str(tmp_path / "slice")}
 
 
 def test_cgroup_v2_without_controllers_falls_back_and_says_why(tmp_path):
