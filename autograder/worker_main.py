@@ -16,8 +16,9 @@ torch costs seconds of CPU. The forked process joins the worker's control groups
 zygote kills it when the grading process that asked for it is gone. Then (like
 `unshare --fork`) it leaves the grader's session, enters new mount, network, IPC and pid
 namespaces and forks again; that child is pid 1 of the new pid namespace, mounts its
-own /proc, and goes on as below. The encoding comes as protocol.py's source in the zygote's settings and is loaded
-as a module once, in the zygote, so grader and worker share one copy of it.
+own /proc, and goes on as below. The encoding comes as protocol.py's source in the
+zygote's settings and is loaded as a module once, in the zygote, so grader and worker
+share one copy of it.
 
 What happens, in order:
 
@@ -184,10 +185,10 @@ def remove_groups(folders, seconds=0.0):
         for folder in folders:
             try:
                 os.rmdir(folder)
-            except FileNotFoundError:
-                pass
-            except OSError:
-                left.append(folder)  # EBUSY: a process of it is still dying
+            except OSError as error:
+                if error.errno == errno.EBUSY:
+                    left.append(folder)  # a process of it is still dying
+                # else it is gone already (the grader removed it), or cannot be removed at all
         if not left or time.monotonic() >= deadline:
             return left
         reap()
@@ -496,7 +497,7 @@ def confine(config):
         pass
     if libc().prctl(PR_SET_NO_NEW_PRIVS, 1, 0, 0, 0) != 0:
         raise OSError(ctypes.get_errno(), "prctl(PR_SET_NO_NEW_PRIVS)")
-    cpu = pin_to_cpu(config.get("cpu"))  # before the filter, which refuses sched_setaffinity
+    pinned = pin_to_cpu(config.get("cpu"))  # before the filter, which refuses sched_setaffinity
     seccomp = install_seccomp()
     if config["uid"] is not None:
         os.setgroups([])
@@ -506,7 +507,7 @@ def confine(config):
     for fd in (config["fds"]["requests"], config["fds"]["replies"]):
         os.set_inheritable(fd, False)  # the student's subprocesses do not get the grader's pipes
     return {"uid": os.getuid(), "gid": os.getgid(), "groups": os.getgroups(), "no_new_privs": no_new_privs(),
-            "capabilities": effective_capabilities(), "seccomp": seccomp, "cpu": cpu,
+            "capabilities": effective_capabilities(), "seccomp": seccomp, "cpu": pinned,
             "limits": {name: resource.getrlimit(getattr(resource, name))[0]
                        for name in ("RLIMIT_AS", "RLIMIT_CPU", "RLIMIT_FSIZE", "RLIMIT_NPROC", "RLIMIT_NOFILE")}}
 
