@@ -66,34 +66,36 @@ class Group:
     has_cpuset: bool = False
 
     def oom_kills(self) -> int:
-        """How many processes of the group the kernel's out-of-memory killer killed (0 if unknown)."""
-        name = "memory.events" if self.version == "v2" else "memory.oom_control"
-        return _counter(os.path.join(self.memory_folder, name), "oom_kill")
+        """How many processes of the group the kernel's out-of-memory killer killed (0 if unknown).
+
+        v2 counts them in memory.events; v1 in memory.oom_control (some kernels also have
+        a v1 memory.events), so v1 takes the larger of the two."""
+        names = ["memory.events"] if self.version == "v2" else ["memory.oom_control", "memory.events"]
+        return max(_counter(os.path.join(self.memory_folder, name), "oom_kill") for name in names)
 
     def remove(self, seconds: float = 5.0) -> bool:
         """Remove the folders once their processes are gone (retrying up to `seconds` while
-        the kernel still counts a dying process in them). True if none is left."""
+        the kernel still counts a dying process in them). True if none is left; False if
+        one stays, busy past `seconds` or refused (an empty group costs the kernel little)."""
         deadline = time.monotonic() + seconds
         left = list(self.folders)
-        while left:
-            left = [folder for folder in left if not _rmdir(folder)]
-            if not left or time.monotonic() > deadline:
-                break
+        while True:
+            busy = []
+            for folder in left:
+                try:
+                    os.rmdir(folder)
+                except FileNotFoundError:
+                    pass
+                except OSError as error:
+                    if error.errno != errno.EBUSY:
+                        return False
+                    busy.append(folder)
+            if not busy:
+                return True
+            if time.monotonic() > deadline:
+                return False
+            left = busy
             time.sleep(0.02)
-        return not left
-
-
-def _rmdir(folder: str) -> bool:
-    """rmdir, True if the folder is gone (or never was)."""
-    try:
-        os.rmdir(folder)
-    except FileNotFoundError:
-        return True
-    except OSError as error:
-        if error.errno == errno.EBUSY:
-            return False
-        raise
-    return True
 
 
 def _counter(path: str, key: str) -> int:
