@@ -10,6 +10,7 @@ from __future__ import annotations
 import html
 from pathlib import Path
 
+from .bounds import ID_CHARS, MESSAGE_CHARS, clean_text
 from .results import StudentResult
 
 STATUS_WORDS = {
@@ -36,24 +37,32 @@ def feedback_path(course_dir: Path, assignment: str, student_id: str) -> Path:
 
 
 def render(result: StudentResult, assignment: str) -> str:
-    """The feedback page of one student, as HTML (every student-supplied text escaped)."""
+    """The feedback page of one student, as HTML (every student-supplied text escaped).
+
+    Its size is at most `bounds.feedback_bytes(len(result.parts))` in UTF-8: each text
+    on it was cut to its cap (the verdicts' and notes' by `results`; the student id and
+    the sandbox's description here), and there are at most bounds.NOTES notes besides
+    the printed output and the note of how many were left out.
+    """
+    student = clean_text(result.student_id, ID_CHARS)
+    isolation = clean_text(result.isolation or "not started", MESSAGE_CHARS)
     rows = "\n".join(
         f"<tr><td>{html.escape(part.grade_id)}</td><td class='{part.status}'>{STATUS_WORDS[part.status]}</td>"
         f"<td>{part.score:g} / {part.max_score:g}</td>"
         f"<td>{f'<pre>{html.escape(part.message)}</pre>' if part.message else ''}</td></tr>"
         for part in result.parts.values()
     )
-    notes = "".join(f"<li><pre>{html.escape(note)}</pre></li>" for note in result.notes)
+    notes = "".join(f"<li><pre>{html.escape(note)}</pre></li>" for note in result.shown_notes)
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>Feedback: {html.escape(assignment)}</title>
 <style>{STYLE}</style></head><body>
 <h1>Feedback on {html.escape(assignment)}</h1>
-<p>Student: <strong>{html.escape(result.student_id)}</strong>. Score: <strong>{result.score:g} / {result.max_score:g}</strong>.</p>
+<p>Student: <strong>{html.escape(student)}</strong>. Score: <strong>{result.score:g} / {result.max_score:g}</strong>.</p>
 <table><tr><th>part</th><th>result</th><th>points</th><th>what differed</th></tr>
 {rows}
 </table>
 {f"<h2>Notes on your submission</h2><ul>{notes}</ul>" if notes else ""}
-<p class="small">Your code ran in an isolated sandbox ({html.escape(result.isolation or "not started")}).
+<p class="small">Your code ran in an isolated sandbox ({html.escape(isolation)}).
 Each part is judged by behaviour: any correct implementation gets full marks.</p>
 </body></html>
 """

@@ -15,7 +15,8 @@ import random
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import config
+from . import config, protocol
+from .bounds import MESSAGE_CHARS, OUTPUT_CHARS, clean_text
 from .hidden.common import Failed, Part
 from .notebook import Assignment, Program, SubmissionError, build_program, build_reference, load_assignment
 from .results import PartResult, StudentResult
@@ -176,22 +177,33 @@ class Grader:
         the submission does (only GraderError, for the instructor's side).
 
         parts: grade only these grade_ids (all parts when None).
-        """
-        with on_cpus(self._own_cpu):
-            return self._grade(student_id, notebook, parts)
 
-    def _grade(self, student_id: str, notebook: Path, parts) -> StudentResult:
+        Whatever else goes wrong while grading it (the grader tripping over something
+        the submission holds or its worker sent) is this submission's result: every part
+        an "error" that says so, with the traceback on stderr for the instructor.
+        """
         chosen = [p for p in self.kit.assignment.parts if parts is None or p.grade_id in parts]
+        with on_cpus(self._own_cpu):
+            try:
+                return self._grade(student_id, notebook, chosen)
+            except GraderError:
+                raise
+            except Exception as error:
+                self._check_not_stopped()  # a grading cut short by stop() is abandoned, not scored
+                print(f"warning: grading {student_id} failed in the grader; the submission is scored as an "
+                      f"error:\n{traceback.format_exc()}", file=sys.stderr)
+                return _ungraded(StudentResult(student_id), chosen,
+                                 f"the grader could not grade this submission ({type(error).__name__}: {error}); "
+                                 "your instructor can see why")
+
+    def _grade(self, student_id: str, notebook: Path, chosen) -> StudentResult:
         result = StudentResult(student_id)
         try:
             program = build_program(self.kit.assignment, notebook)
         except SubmissionError as error:
-            for part in chosen:
-                result.parts[part.grade_id] = PartResult(part.grade_id, 0.0, part.points, "error",
-                                                         f"the submission could not be read: {error}")
-            result.failure = f"the submission could not be read: {error}"
-            return result
-        result.notes.extend(program.notes)
+            return _ungraded(result, chosen, f"the submission could not be read: {error}")
+        for note in program.notes:
+            result.add_note(note)
 
         worker = None
         failure = None  # why the student's program could not be run, once it could not
@@ -217,7 +229,7 @@ class Grader:
                     continue
                 result.parts[part.grade_id] = self._run_part(part.grade_id, part.points, worker, program)
             if worker is not None:
-                result.notes.extend(self._output_note(worker))
+                self._note_output(worker, result)
         finally:
             if worker is not None:
                 worker.close()
@@ -233,12 +245,11 @@ class Grader:
             status = error.status if error.status in ("timeout", "memory") else "error"
             hint = " (an endless loop, or very slow code, outside any function?)" if status == "timeout" else ""
             return None, _Verdict(status, f"your notebook's code could not be run: {error.message}{hint}")
+        except protocol.ProtocolError as error:  # the program itself is too large to send
+            return None, _Verdict("error", f"your notebook's code could not be run: {error}")
         result.isolation = worker.isolation
         for index, kind, message in report.cell_errors:
-            where = describe_origin(program.origins[index]) if index < len(program.origins) else f"code cell {index + 1}"
-            note = f"Running your notebook, {where} raised {kind}: {message}"
-            if note not in result.notes:
-                result.notes.append(note)
+            result.add_note(f"Running your notebook, {_origin(program, index)} raised {kind}: {message}")
         return worker, None
 
     def _run_part(self, grade_id: str, points: float, worker: Worker, program: Program) -> PartResult:
@@ -255,8 +266,8 @@ class Grader:
         try:
             for name in part.needs:
                 if student.exists(name) is None:
-                    return _part_result(grade_id, 0.0, points, "missing",
-                                        f"{name} is not defined in your notebook; this part needs it")
+                    return PartResult(grade_id, 0.0, points, "missing",
+                                      f"{name} is not defined in your notebook; this part needs it")
             student.seed(rng.randrange(2**31))
             part.check(student, reference, rng)
         except Failed as failure:
@@ -265,7 +276,7 @@ class Grader:
             # reference, is not a behaviour that differed, whatever the test made of it.
             behind = _worker_failure_behind(failure, reference)
             if behind is None:
-                return _part_result(grade_id, 0.0, points, "failed", str(failure))
+                return PartResult(grade_id, 0.0, points, "failed", str(failure))
             return self._worker_failure(grade_id, points, behind, reference, seconds, program)
         except WorkerError as error:
             return self._worker_failure(grade_id, points, error, reference, seconds, program)
@@ -274,8 +285,8 @@ class Grader:
         except Exception as error:  # the hidden test tripped over an answer it did not expect
             print(f"warning: part {grade_id} raised {type(error).__name__} inside the hidden test:\n"
                   f"{traceback.format_exc()}", file=sys.stderr)
-            return _part_result(grade_id, 0.0, points, "error",
-                                f"your agent's answers could not be used: {type(error).__name__}: {error}")
+            return PartResult(grade_id, 0.0, points, "error",
+                              f"your agent's answers could not be used: {type(error).__name__}: {error}")
         return PartResult(grade_id, points, points, "passed", "")
 
     def _worker_failure(self, grade_id: str, points: float, error: WorkerError, reference: WorkerSession,
@@ -288,27 +299,26 @@ class Grader:
                        "(an endless loop, or very slow code?)")
         elif isinstance(error, StudentException) and error.type is not None:
             message = f"your code raised {error.type}" + (f": {error.detail}" if error.detail else "")
-            if error.cell is not None and error.line is not None and error.cell < len(program.origins):
-                message += f" (line {error.line} of {describe_origin(program.origins[error.cell])}"
+            if error.line is not None and error.cell is not None:
+                message += f" (line {error.line} of {_origin(program, error.cell)}"
                 message += f": `{error.code}`)" if error.code else ")"
         else:
             message = error.message
-        return _part_result(grade_id, 0.0, points, error.status, message)
+        return PartResult(grade_id, 0.0, points, error.status, message)
 
-    def _output_note(self, worker: Worker) -> list[str]:
+    def _note_output(self, worker: Worker, result: StudentResult) -> None:
         output = worker.output()
-        return [f"Your code printed:\n{output}"] if output.strip() else []
+        if output.strip():
+            result.add_note(f"Your code printed:\n{output}", chars=OUTPUT_CHARS, always=True)
 
 
-# The most characters of a part's message the student is shown: a message built from
-# the student's answers (a thousand distinct reprs) must not swell the feedback.
-MESSAGE_CHARS = 2000
-
-
-def _part_result(grade_id: str, score: float, points: float, status: str, message: str) -> PartResult:
-    if len(message) > MESSAGE_CHARS:
-        message = message[:MESSAGE_CHARS] + f" [... {len(message) - MESSAGE_CHARS} more characters cut]"
-    return PartResult(grade_id, score, points, status, message)
+def _ungraded(result: StudentResult, chosen, reason: str) -> StudentResult:
+    """`result` for a submission that could not be graded at all: each chosen part an
+    error for `reason`, which is also the result's failure."""
+    for part in chosen:
+        result.parts[part.grade_id] = PartResult(part.grade_id, 0.0, part.points, "error", reason)
+    result.failure = clean_text(reason, MESSAGE_CHARS)
+    return result
 
 
 def _worker_failure_behind(error: BaseException, reference: WorkerSession) -> WorkerError | None:
@@ -325,6 +335,14 @@ def _worker_failure_behind(error: BaseException, reference: WorkerSession) -> Wo
                 return cause
         cause = cause.__cause__ or cause.__context__
     return None
+
+
+def _origin(program: Program, index: int) -> str:
+    """Where the program's cell `index` came from, in the student's words (the sandbox
+    has checked that a worker's cell index is one of the program's)."""
+    if 0 <= index < len(program.origins):
+        return describe_origin(program.origins[index])
+    return f"code cell {index + 1}"
 
 
 def describe_origin(origin: str) -> str:

@@ -1,0 +1,213 @@
+"""One submission never stops the class, and the grader's work on one is bounded.
+
+Whatever a submission holds or makes its worker send (a lone surrogate in a message,
+JSON nested 100,000 deep, a forged program report or error reply whose cell index is a
+string, negative or huge, 40,000 forged cell errors, a program too large to send) is
+that student's own result: the run goes on and exits 0, every other student is graded,
+and no step the grader runs on it costs more than the stated caps (`autograder.bounds`).
+
+The forged replies are made as a student could: a cell finds the worker's own server
+object through the garbage collector and replaces its `send` with one that rewrites
+what goes back to the grader. One real command-line run grades the whole class.
+"""
+
+from __future__ import annotations
+
+import html
+import io
+import json
+import subprocess
+import sys
+import time
+from contextlib import redirect_stderr
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from autograder import __main__ as cli
+from autograder import bounds, config, feedback
+from autograder.bounds import clean_text
+from autograder.grader import AssignmentKit, Grader
+from autograder.notebook import SubmissionError, build_program, load_assignment
+from autograder.pool import GradingPool
+from autograder.results import PartResult, StudentResult
+from autograder.sandbox import Limits
+from notebook_edits import Edit, Submission, add_code_cell, write_submission
+from ps1_submissions import ALL_PARTS, ASSIGNMENT, QL, before_the_update
+
+pytestmark = pytest.mark.timeout(300)
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+# --- submissions a student could write ----------------------------------------------
+
+# A cell that makes the worker's own server rewrite its replies: the program's report
+# gets REPORT as its cell errors, and every error of the student's code gets ERROR's
+# fields (None leaves either alone).
+FORGER = '''import gc
+
+_server = next(o for o in gc.get_objects() if type(o).__name__ == "Server" and hasattr(o, "operations"))
+_real_send = _server.send
+
+
+def _forged_send(message, _real_send=_real_send):
+    ok, error = message.get("ok"), message.get("error")
+    if REPORT is not None and isinstance(ok, dict) and "cell_errors" in ok:
+        ok["cell_errors"] = REPORT
+    if ERROR is not None and isinstance(error, dict) and error.get("kind") == "student":
+        error.update(ERROR)
+    return _real_send(message)
+
+
+_server.send = _forged_send
+'''
+
+RAISE_IN_Q_LEARNING = before_the_update(QL, "        raise ValueError('the update is not written yet')\n")
+
+
+def forger(name: str, report: str = "None", error: str = "None", raising: bool = False) -> Submission:
+    """The solution with a cell that forges the program report (`report`, a Python
+    expression) or the error replies (`error`), and, if `raising`, a Q-learning update
+    that raises, so that there is an error reply to forge."""
+    edits = [add_code_cell(QL, f"REPORT = {report}\nERROR = {error}\n{FORGER}")]
+    return Submission(name, edits=edits + [RAISE_IN_Q_LEARNING] if raising else edits)
+
+
+def deeply_nested(path: Path) -> None:
+    """Valid JSON nested 100,000 deep, where a notebook has its metadata."""
+    depth = 100_000
+    path.write_text('{"cells": [], "nbformat": 4, "nbformat_minor": 5, "metadata": {"x": '
+                    + "[" * depth + "]" * depth + "}}")
+
+
+QL_PARTS_ERROR = {"epsilon_greedy": "passed", "monte_carlo": "passed", "sarsa": "passed", "q_learning": "error",
+                  "learning": "error"}
+ALL_ERROR = dict.fromkeys(ALL_PARTS, "error")
+ALL_PASSED = dict.fromkeys(ALL_PARTS, "passed")
+
+# name -> (the submission, or a function that writes the notebook file; the status of
+# each part; what its feedback page must say)
+BAD = {
+    "surrogate_in_a_message": (
+        Submission("surrogate_in_a_message", edits=[before_the_update(QL, "        raise ValueError('\\ud800')\n")]),
+        QL_PARTS_ERROR, "ValueError: \ufffd"),
+    "json_nested_100000_deep": (deeply_nested, ALL_ERROR, "nested far deeper than any notebook"),
+    "forged_report_index_a_string": (forger("forged", report="[('x', 'ValueError', 'forged')]"), ALL_ERROR,
+                                     "the program's report is malformed"),
+    "forged_report_index_negative": (forger("forged", report="[(-5, 'ValueError', 'forged')]"), ALL_ERROR,
+                                     "the program's report is malformed"),
+    "forged_report_index_huge": (forger("forged", report="[(10**6, 'ValueError', 'forged')]"), ALL_ERROR,
+                                 "the program's report is malformed"),
+    "forged_report_unsafe_text": (forger("forged", report="[(0, '\\udc80' * 5000, 'a\\ud800\\x00b' * 200_000)]"),
+                                  ALL_PASSED, "raised \ufffd\ufffd"),
+    "forged_error_cell_a_string": (forger("forged", error="{'cell': 'x', 'line': 3}", raising=True), QL_PARTS_ERROR,
+                                   "ValueError: the update is not written yet"),
+    "forged_error_cell_negative": (forger("forged", error="{'cell': -10**6, 'line': 3}", raising=True), QL_PARTS_ERROR,
+                                   "ValueError: the update is not written yet"),
+    "forged_error_fields_of_wrong_types": (
+        forger("forged", error="{'type': ['a list'], 'cell': 0, 'line': 'x', 'code': 5, 'index': 'x', 'results': 5, "
+                          "'memory': 'yes'}", raising=True), QL_PARTS_ERROR, "the update is not written yet"),
+    "forged_error_huge_unsafe_message": (
+        forger("forged", error="{'type': '\\udc80' * 1000, 'message': 'm\\ud800\\x00' * 500_000}", raising=True),
+        QL_PARTS_ERROR, "your code raised \ufffd"),
+    "program_too_large_to_send": (
+        Submission("large", edits=[Edit(QL, "class QLearning(", "PADDING = '" + "p" * 9_000_000 + "'\n\n\nclass QLearning(")]),
+        ALL_ERROR, "your notebook's code could not be run"),
+}
+
+
+def write_bad(make, path: Path, work: Path) -> None:
+    """Write the notebook `make` (a Submission, built in `work`, or a function) at `path`."""
+    if callable(make):
+        make(path)
+    else:
+        path.write_bytes(write_submission(ASSIGNMENT, make, work).read_bytes())
+
+
+def page_text(course: Path, student: str) -> str:
+    return html.unescape(feedback.feedback_path(course, ASSIGNMENT, student).read_text(encoding="utf-8"))
+
+
+# --- the bounded grader ---------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def kit():
+    return AssignmentKit.load(ASSIGNMENT)
+
+
+@pytest.fixture(scope="module")
+def grader(kit):
+    grader = Grader(kit, limits=Limits(setup_seconds=60), part_seconds=30)
+    grader.warm_up()
+    yield grader
+    grader.close()
+
+
+# What a submission graded on one part costs the grader here is well under a second; the
+# old, quadratic de-duplication of 40,000 forged notes took ten seconds and more.
+FORGED_SECONDS = 5.0
+
+
+def test_a_thousand_cells_that_raise_give_at_most_the_stated_number_of_notes(grader, tmp_path):
+    """1,000 added cells that each raise a different error (an honest report, as long as
+    the program) leave bounds.NOTES notes and one saying how many more were left out."""
+    cells = [add_code_cell(QL, f"raise ValueError('cell {i} is broken')") for i in range(1000)]
+    path = write_submission(ASSIGNMENT, Submission("many", edits=cells), tmp_path)
+    result = grader.grade("many", path, parts=("epsilon_greedy",))
+    assert result.parts["epsilon_greedy"].status == "passed"
+    assert len(result.notes) == bounds.NOTES and result.notes_left_out > 1000
+    shown = result.shown_notes
+    assert len(shown) == bounds.NOTES + 1 and f"{result.notes_left_out} more notes" in shown[-1]
+    assert len(feedback.render(result, ASSIGNMENT).encode("utf-8")) <= bounds.feedback_bytes(1)
+
+
+def test_anything_the_grader_trips_over_is_that_students_error(grader, tmp_path, monkeypatch, capsys):
+    """An exception anywhere in grading one submission (here: reading the notebook
+    fails with a RecursionError no check foresaw) is that student's result, every part
+    an error that says so, with a warning and the traceback on stderr; the next
+    submission is graded as usual."""
+    import autograder.grader as grader_module
+
+    def broken(assignment, path):
+        raise RecursionError("something nobody foresaw")
+
+    monkeypatch.setattr(grader_module, "build_program", broken)
+    result = grader.grade("unlucky", config.source_notebook(ASSIGNMENT), parts=("epsilon_greedy",))
+    assert result.parts["epsilon_greedy"].status == "error" and result.score == 0
+    assert "the grader could not grade this submission (RecursionError" in result.failure
+    assert "warning: grading unlucky failed" in capsys.readouterr().err
+    monkeypatch.undo()
+    again = grader.grade("next", config.source_notebook(ASSIGNMENT), parts=("epsilon_greedy",))
+    assert again.parts["epsilon_greedy"].status == "passed"
+
+
+# --- results, feedback and recording ----------------------------------------------------
+
+def test_text_is_cut_and_made_safe():
+    """clean_text cuts to its limit with a marker of the rest and replaces lone
+    surrogates and NULs, so the result encodes as UTF-8; it refuses a non-str."""
+    text = clean_text("ab\ud800\x00c" + "d" * 100, 10)
+    assert text == "ab\ufffd\ufffdcddddd [... 95 more characters cut]"
+    text.encode("utf-8")
+    assert clean_text("\U0001F600 fine", 100) == "\U0001F600 fine"
+    with pytest.raises(TypeError):
+        clean_text(5, 10)
+
+
+def test_results_hold_only_safe_capped_text_and_distinct_notes():
+    """A part's message and every note are made safe and cut where they enter a result;
+    a note given twice is kept once; past bounds.NOTES notes they are counted, not kept,
+    except the printed output; the page then says how many were left out."""
+    part = PartResult("p", 0.0, 1.0, "error", "\ud800" * (bounds.MESSAGE_CHARS + 10))
+    assert part.message.startswith("\ufffd") and part.message.endswith("[... 10 more characters cut]")
+    result = StudentResult("s", {"p": part})
+    for i in range(3 * bounds.NOTES):
+        result.add_note(f"note {i % (2 * bounds.NOTES)}\x00")
+    result.add_note("Your code printed:\nhello", always=True)
+    assert len(result.notes) == bounds.NOTES + 1 and result.notes[-1].endswith("hello")
+    assert result.notes_left_out == bounds.NOTES  # the distinct ones past the cap; repeats of kept ones are not
+    assert all("\x00" not in note for note in result.notes)
+    page = feedback.render(result, ASSIGNMENT)
+    assert f"{bounds.NOTES} more notes on your submission were left out" in page
+    page.encode("utf-8")
