@@ -53,7 +53,7 @@ import weakref
 from pathlib import Path
 from typing import Any
 
-from . import protocol
+from . import error_reports, protocol
 from .config import AUTOGRADER_DIR, COURSE_DIR, REPO_ROOT, SOLUTIONS_DIR, TORCH_PRELOAD
 
 KiB, MiB, GiB = 1024, 1024**2, 1024**3
@@ -130,6 +130,8 @@ class StudentException(WorkerError):
     type, detail: the exception's type name and (truncated) message.
     cell, line, code: where in the program it happened (0-based code cell index, line, source line), if known.
     index, results: for a batch, which request failed and the results of those before it.
+    Each was checked where the reply came in (error_reports): a str cut to its cap and safe
+    to write anywhere, a cell index of the program, a line from 1, an index of the batch; or None.
     """
 
     def __init__(self, message, status="error", *, type=None, detail=None, cell=None, line=None, code=None,
@@ -681,6 +683,7 @@ class Worker:
         self._started_at = 0.0
         self._hello: dict | None = None
         self._program_ran = False
+        self._cell_count = 0  # the cells of its program, once start() has them
         self._lock = threading.Lock()
         self._busy = self._released = False
 
@@ -770,6 +773,7 @@ class Worker:
         if self._program_ran:
             raise SandboxError("start() runs the program once; use a new Worker for another")
         self.launch()
+        self._cell_count = len(cells)  # what a cell index in the worker's error replies must be under
         deadline = began + self.limits.setup_seconds
         with self._in_flight():
             self._await_hello(deadline)
@@ -777,11 +781,11 @@ class Worker:
                 self._put_file(name, data, deadline)
             result = self._exchange({"op": "program", "cells": list(cells)}, deadline,
                                     "running the notebook's cells", self.limits.setup_seconds)
-        errors = result.get("cell_errors") if isinstance(result, dict) else None
-        if not isinstance(errors, list) or not all(_is_cell_error(error) for error in errors):
+        errors = error_reports.cell_errors(result, len(cells))
+        if errors is None:
             raise self._malformed("the program's report is malformed")
         self._program_ran = True
-        return SetupReport(cell_errors=[tuple(error) for error in errors], output=self.output(),
+        return SetupReport(cell_errors=errors, output=self.output(),
                            seconds=time.monotonic() - began, start_seconds=self.start_seconds or 0.0)
 
     def _put_file(self, name, data, deadline) -> None:
@@ -967,16 +971,17 @@ class Worker:
         details = reply["error"]
         if not isinstance(details, dict) or not isinstance(details.get("message"), str):
             raise self._malformed("an error reply without a message")
-        return self._raise(details)
+        return self._raise(details, message)
 
-    def _raise(self, details):
-        kind, text = details.get("kind"), details["message"]
-        where = {key: details.get(key) for key in ("index", "results")}
+    def _raise(self, details, request):
+        """Raise the exception that the error reply `details` to `request` stands for; every
+        field is checked and its text made safe first (see error_reports)."""
+        kind, text = details.get("kind"), error_reports.error_text(details)
+        where = error_reports.batch_position(details, request)
         if kind == "student":
             status = "memory" if details.get("memory") is True else "error"
-            raise StudentException(_student_message(details), status, type=details.get("type"), detail=text,
-                                   cell=details.get("cell"), line=details.get("line"), code=details.get("code"),
-                                   **where)
+            fields = error_reports.student_fields(details, self._cell_count)
+            raise StudentException(error_reports.student_message(fields), status, **fields, **where)
         if kind == "missing":
             raise StudentException(text, "missing", **where)
         if kind == "unencodable":
@@ -1079,19 +1084,6 @@ def _signal_name(number) -> str:
         return f"signal {number}"
 
 
-def _student_message(details) -> str:
-    """`Type: message (line L of code cell C: `source`)`, what the student may read.
-
-    Cells are counted from 1 here, as a person counts them; StudentException.cell is the
-    program's 0-based index, like SetupReport.cell_errors.
-    """
-    text = f"{details.get('type')}: {details['message']}"
-    if isinstance(details.get("line"), int) and isinstance(details.get("cell"), int):
-        text += f" (line {details['line']} of code cell {details['cell'] + 1}"
-        text += f": `{details['code']}`)" if isinstance(details.get("code"), str) else ")"
-    return text
-
-
 def _check_file(name, data) -> None:
     """A file for the working folder: a relative path without `..`, and bytes."""
     parts = name.split("/") if isinstance(name, str) else []
@@ -1099,11 +1091,6 @@ def _check_file(name, data) -> None:
         raise ValueError(f"a file name must be a relative path without '..', not {name!r}")
     if not isinstance(data, bytes):
         raise TypeError(f"the content of {name} must be bytes")
-
-
-def _is_cell_error(error) -> bool:
-    return (isinstance(error, tuple) and len(error) == 3 and isinstance(error[0], int)
-            and isinstance(error[1], str) and isinstance(error[2], str))
 
 
 def _describe_request(op) -> str:

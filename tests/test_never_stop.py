@@ -149,6 +149,35 @@ def grader(kit):
 FORGED_SECONDS = 5.0
 
 
+def test_forty_thousand_forged_cell_errors_cost_little_and_give_a_small_page(grader, tmp_path):
+    """A report of 40,000 distinct forged cell errors is graded within FORGED_SECONDS and
+    its feedback page is within bounds.feedback_bytes: a report with more errors than
+    the program has cells is malformed."""
+    submission = forger("forty_thousand", report="[(0, 'ValueError', f'forged {i}') for i in range(40_000)]")
+    path = write_submission(ASSIGNMENT, submission, tmp_path)
+    began = time.monotonic()
+    result = grader.grade("forty_thousand", path, parts=("epsilon_greedy",))
+    seconds = time.monotonic() - began
+    page = feedback.render(result, ASSIGNMENT).encode("utf-8")
+    assert seconds < FORGED_SECONDS, seconds
+    assert len(page) <= bounds.feedback_bytes(1), len(page)
+    assert result.parts["epsilon_greedy"].status == "error"
+    assert "malformed" in result.parts["epsilon_greedy"].message
+
+
+@pytest.mark.parametrize("name", ["forged_error_cell_a_string", "forged_error_cell_negative",
+                                  "forged_error_fields_of_wrong_types"])
+def test_forged_error_fields_are_dropped_where_they_enter(grader, tmp_path, name):
+    """An error reply whose cell index is a string or far out of range, or whose other
+    fields have wrong types, still gives the part the student's own error (its type and
+    message), without a place in the notebook it cannot have: the grader did not trip."""
+    submission, _, _ = BAD[name]
+    result = grader.grade(name, write_submission(ASSIGNMENT, submission, tmp_path), parts=("q_learning",))
+    verdict = result.parts["q_learning"]
+    assert result.failure == "" and verdict.status == "error", (result.failure, verdict)
+    assert verdict.message.endswith(": the update is not written yet"), verdict.message
+
+
 def test_a_thousand_cells_that_raise_give_at_most_the_stated_number_of_notes(grader, tmp_path):
     """1,000 added cells that each raise a different error (an honest report, as long as
     the program) leave bounds.NOTES notes and one saying how many more were left out."""
