@@ -32,6 +32,8 @@ from typing import Sequence
 
 import nbformat
 
+from .bounds import NOTEBOOK_BYTES, NOTEBOOK_CELLS, MiB
+
 NBFORMAT_MAJOR = 4
 KINDS = ("given", "answer", "test", "markdown", "other")
 
@@ -187,13 +189,25 @@ def load_assignment(source: str | Path) -> Assignment:
 # --- reading a submission -----------------------------------------------------------
 
 def _read_notebook(path: Path) -> nbformat.NotebookNode:
-    """Read and validate a notebook file, or raise SubmissionError saying what is wrong."""
+    """Read and validate a notebook file, or raise SubmissionError saying what is wrong.
+
+    At most bounds.NOTEBOOK_BYTES are read and bounds.NOTEBOOK_CELLS cells parsed, so the
+    time and memory this takes are bounded whatever the file holds; JSON nested too deep
+    to parse is a SubmissionError too.
+    """
     if not path.exists():
         raise SubmissionError(f"{path.name} does not exist; submit the .ipynb file of the assignment")
     if not path.is_file():
         raise SubmissionError(f"{path.name} is not a file (a folder?); submit the .ipynb file itself")
     try:
-        text = path.read_bytes().decode("utf-8")
+        with path.open("rb") as file:
+            data = file.read(NOTEBOOK_BYTES + 1)  # not the whole of a file of any size
+        if len(data) > NOTEBOOK_BYTES:
+            raise SubmissionError(
+                f"{path.name} is larger than {NOTEBOOK_BYTES // MiB} MiB, more than the grader reads; clear its "
+                "outputs (in Jupyter: Edit > Clear Outputs of All Cells), save it and submit it again"
+            )
+        text = data.decode("utf-8")
     except UnicodeDecodeError:
         raise SubmissionError(
             f"{path.name} is not a text file (not UTF-8), so it is not a Jupyter notebook; "
@@ -210,9 +224,20 @@ def _read_notebook(path: Path) -> nbformat.NotebookNode:
             f"{path.name} is not valid JSON (line {error.lineno}, column {error.colno}: {error.msg}), so Jupyter "
             "cannot open it either; was it edited by hand or cut off? Submit the .ipynb file as Jupyter saved it"
         ) from None
+    except RecursionError:
+        raise SubmissionError(
+            f"{path.name} is JSON nested far deeper than any notebook, so it is not one; submit the .ipynb file "
+            "as Jupyter saved it"
+        ) from None
     if not isinstance(data, dict) or "cells" not in data and "worksheets" not in data:
         raise SubmissionError(
             f"{path.name} is JSON but not a Jupyter notebook (it has no cells); submit the assignment's .ipynb file"
+        )
+    cells = data.get("cells")
+    if isinstance(cells, list) and len(cells) > NOTEBOOK_CELLS:
+        raise SubmissionError(
+            f"{path.name} has {len(cells)} cells, more than the {NOTEBOOK_CELLS} the grader reads; put your "
+            "answers into a fresh copy of the exercise notebook and submit that"
         )
     major = data.get("nbformat")
     if major != NBFORMAT_MAJOR:

@@ -211,6 +211,45 @@ def test_anything_the_grader_trips_over_is_that_students_error(grader, tmp_path,
     assert again.parts["epsilon_greedy"].status == "passed"
 
 
+# --- reading a notebook ---------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def assignment():
+    return load_assignment(config.source_notebook(ASSIGNMENT))
+
+
+def test_json_nested_100000_deep_is_a_submission_error(assignment, tmp_path):
+    """A notebook that is valid JSON nested 100,000 deep is not read: a SubmissionError
+    says so (no RecursionError escapes)."""
+    path = tmp_path / "deep.ipynb"
+    deeply_nested(path)
+    with pytest.raises(SubmissionError, match="nested far deeper than any notebook"):
+        build_program(assignment, path)
+
+
+def test_a_notebook_over_the_size_cap_is_not_read(assignment, tmp_path):
+    """A file over bounds.NOTEBOOK_BYTES is refused with a message that says how to
+    make it smaller, without being parsed."""
+    path = tmp_path / "huge.ipynb"
+    nb = json.loads(config.source_notebook(ASSIGNMENT).read_text())
+    nb["cells"][0]["source"] = "x" * (bounds.NOTEBOOK_BYTES + 1)
+    path.write_text(json.dumps(nb))
+    with pytest.raises(SubmissionError, match="larger than 16 MiB.*Clear Outputs"):
+        build_program(assignment, path)
+
+
+def test_a_notebook_with_too_many_cells_is_not_read(assignment, tmp_path):
+    """A notebook with more than bounds.NOTEBOOK_CELLS cells is refused before nbformat
+    parses and validates it (which takes seconds for a hundred thousand cells)."""
+    nb = json.loads(config.source_notebook(ASSIGNMENT).read_text())
+    nb["cells"] += [{"cell_type": "code", "id": f"c{i}", "metadata": {}, "source": "x = 1", "outputs": [],
+                     "execution_count": None} for i in range(bounds.NOTEBOOK_CELLS)]
+    path = tmp_path / "many.ipynb"
+    path.write_text(json.dumps(nb))
+    with pytest.raises(SubmissionError, match=f"cells, more than the {bounds.NOTEBOOK_CELLS}"):
+        build_program(assignment, path)
+
+
 # --- results, feedback and recording ----------------------------------------------------
 
 def test_text_is_cut_and_made_safe():
