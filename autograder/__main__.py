@@ -123,15 +123,18 @@ def grade(args) -> int:
 def record_all(graded, kit, count, args, recorder):
     """Record each (submission, result) of `graded` (a pool's grading of `count`
     submissions) as it arrives. Each finished student is written at once (gradebook, by
-    `recorder`; feedback, report), so an interrupt keeps them all."""
+    `recorder`; feedback, report), so an interrupt keeps them all; a step that fails for
+    one student is a warning, and the others are still recorded."""
     results = []
     bar = tqdm(total=count, desc=f"grading {kit.name}", unit="student")
     try:
         for submission, result in graded:
-            recorder.record(result)
-            feedback.write_feedback(result, kit.name, args.course)
-            keep_autograded_copy(submission, kit.name, args.course)
-            reports.update(args.course, kit.name, [result])
+            steps = {"the gradebook": lambda: recorder.record(result),
+                     "the feedback": lambda: feedback.write_feedback(result, kit.name, args.course),
+                     "the autograded copy": lambda: keep_autograded_copy(submission, kit.name, args.course),
+                     "the report": lambda: reports.update(args.course, kit.name, [result])}
+            for what, step in steps.items():
+                record_step(what, step, result.student_id)
             results.append(result)
             bar.update()
             bar.set_postfix(last=f"{result.student_id} {result.score:g}/{result.max_score:g}")
@@ -140,6 +143,16 @@ def record_all(graded, kit, count, args, recorder):
     finally:
         bar.close()
     return results, False
+
+
+def record_step(what: str, step, student_id: str) -> None:
+    """Run `step`, which writes `what` for one student; if it fails, say so on stderr
+    and go on (an interrupt still ends the run)."""
+    try:
+        step()
+    except Exception as error:
+        print(f"\nwarning: {what} of {student_id!r} could not be written ({type(error).__name__}: {error}); "
+              "the other students are recorded", file=sys.stderr)
 
 
 def protected_folders(submissions, course_dir: Path) -> list[Path]:

@@ -31,12 +31,14 @@ import ctypes
 import multiprocessing
 import os
 import signal
+import sys
 import traceback
 from multiprocessing.connection import Connection, wait
 from typing import Iterable, Iterator
 
 from . import sandbox
 from .grader import AssignmentKit, Grader, GraderError
+from .results import PartResult, StudentResult
 
 # How long a grading process may take to close its workers once told to stop.
 STOP_SECONDS = 15.0
@@ -102,7 +104,7 @@ def _serve(connection: Connection, index: int, kit: AssignmentKit, cpu: int, nex
             for position in _taken(next_position, len(batch)):
                 connection.send(("started", position))
                 student_id, notebook = batch[position]
-                connection.send(("result", position, grader.grade(student_id, notebook)))
+                _send_result(connection, position, student_id, grader.grade(student_id, notebook))
             connection.send(("done",))
     except (_Stopped, EOFError, BrokenPipeError):  # told to stop, or the parent is gone
         pass
@@ -127,6 +129,25 @@ def _serve(connection: Connection, index: int, kit: AssignmentKit, cpu: int, nex
             except _Stopped:
                 continue
         os._exit(0)  # nothing of the parent's (atexit handlers, buffers) runs twice
+
+
+def _send_result(connection: Connection, position: int, student_id: str, result: StudentResult) -> None:
+    """Send ("result", position, result). A result that cannot be sent (Connection.send
+    pickles it whole before it writes anything) is sent as that student's error instead,
+    so that the others are still graded."""
+    try:
+        connection.send(("result", position, result))
+    except (_Stopped, OSError):  # told to stop, or the parent is gone: _serve's to handle
+        raise
+    except Exception as error:
+        print(f"warning: the result of {student_id} could not be sent back:\n{traceback.format_exc()}",
+              file=sys.stderr)
+        reason = f"the grader could not record this submission's result ({type(error).__name__}); your " \
+                 "instructor can see why"
+        failed = StudentResult(student_id, failure=reason)
+        for grade_id, part in result.parts.items():
+            failed.parts[grade_id] = PartResult(grade_id, 0.0, part.max_score, "error", reason)
+        connection.send(("result", position, failed))
 
 
 class GradingPool:

@@ -129,6 +129,57 @@ def page_text(course: Path, student: str) -> str:
     return html.unescape(feedback.feedback_path(course, ASSIGNMENT, student).read_text(encoding="utf-8"))
 
 
+@pytest.fixture(scope="module")
+def class_run(tmp_path_factory):
+    """A class in which each bad submission sits between two correct ones (the
+    solution), graded by the real command on one grading process, in id order."""
+    root = tmp_path_factory.mktemp("class")
+    submissions = root / "submissions"
+    submissions.mkdir()
+    solution = config.source_notebook(ASSIGNMENT).read_bytes()
+    correct, bad = [], {}
+    for number, (name, (make, _, _)) in enumerate(BAD.items()):
+        correct.append(f"s{2 * number:02d}_correct")
+        (submissions / f"{correct[-1]}.ipynb").write_bytes(solution)
+        bad[name] = f"s{2 * number + 1:02d}_{name}"
+        write_bad(make, submissions / f"{bad[name]}.ipynb", root / "work")
+    correct.append(f"s{2 * len(BAD):02d}_correct")
+    (submissions / f"{correct[-1]}.ipynb").write_bytes(solution)
+    course = root / "course"
+    completed = subprocess.run([sys.executable, "-m", "autograder", "grade", ASSIGNMENT, str(submissions),
+                                "--course", str(course), "--json", str(root / "scores.json")],
+                               cwd=REPO_ROOT, capture_output=True, text=True, timeout=280)
+    return SimpleNamespace(completed=completed, course=course, correct=correct, bad=bad,
+                           scores=json.loads((root / "scores.json").read_text()) if completed.returncode == 0 else None)
+
+
+def test_a_class_with_bad_submissions_between_correct_ones_is_all_graded(class_run):
+    """The command exits 0; every correct submission gets full marks; each bad one gets
+    its own verdicts (errors where the grader could not use it), with its feedback page
+    written and saying what went wrong in words the student can read."""
+    completed = class_run.completed
+    assert completed.returncode == 0, completed.stderr[-3000:]
+    students = class_run.scores["students"]
+    assert set(students) == set(class_run.correct) | set(class_run.bad.values())
+    for student in class_run.correct:
+        assert students[student]["score"] == students[student]["max_score"] == 10, students[student]
+    for name, student in class_run.bad.items():
+        _, statuses, says = BAD[name]
+        got = {part: verdict["status"] for part, verdict in students[student]["parts"].items()}
+        assert got == statuses, (name, {p: v["message"][:300] for p, v in students[student]["parts"].items()})
+        page = page_text(class_run.course, student)
+        assert says in page, (name, page[:3000])
+
+
+def test_no_page_of_the_class_passes_its_bound(class_run):
+    """Every feedback page, however large the forged text behind it, stays within
+    bounds.feedback_bytes, and none holds a NUL."""
+    limit = bounds.feedback_bytes(len(ALL_PARTS))
+    for student in class_run.correct + list(class_run.bad.values()):
+        data = feedback.feedback_path(class_run.course, ASSIGNMENT, student).read_bytes()
+        assert len(data) <= limit and b"\x00" not in data, (student, len(data))
+
+
 # --- the bounded grader ---------------------------------------------------------------
 
 @pytest.fixture(scope="module")
@@ -279,3 +330,51 @@ def test_results_hold_only_safe_capped_text_and_distinct_notes():
     page = feedback.render(result, ASSIGNMENT)
     assert f"{bounds.NOTES} more notes on your submission were left out" in page
     page.encode("utf-8")
+
+
+def test_a_student_whose_recording_fails_does_not_stop_the_others(tmp_path):
+    """If writing one student's gradebook row fails, a warning says so and the students
+    after them are recorded as usual (gradebook, feedback, report)."""
+    recorded = []
+
+    class Recorder:
+        def record(self, result):
+            if result.student_id == "b":
+                raise RuntimeError("the gradebook refused b")
+            recorded.append(result.student_id)
+
+    notebook = config.source_notebook(ASSIGNMENT)
+    graded = [(SimpleNamespace(student_id=student, notebook=notebook),
+               StudentResult(student, {"p": PartResult("p", 1.0, 1.0, "passed")})) for student in "abc"]
+    args = SimpleNamespace(course=tmp_path)
+    kit = SimpleNamespace(name=ASSIGNMENT)
+    with redirect_stderr(io.StringIO()) as stderr:
+        results, interrupted = cli.record_all(iter(graded), kit, 3, args, Recorder())
+    assert [r.student_id for r in results] == ["a", "b", "c"] and not interrupted
+    assert recorded == ["a", "c"]
+    assert "the gradebook of 'b' could not be written (RuntimeError: the gradebook refused b)" in stderr.getvalue()
+    for student in "abc":
+        assert feedback.feedback_path(tmp_path, ASSIGNMENT, student).is_file()
+    report = json.loads((tmp_path / "reports" / f"{ASSIGNMENT}.json").read_text())
+    assert set(report["students"]) == {"a", "b", "c"}
+
+
+def test_a_result_that_cannot_be_sent_back_is_that_students_error(kit, monkeypatch):
+    """If a grading process cannot send a student's result back (it does not pickle),
+    that student's result is an error that says so, and the next student's result
+    arrives as usual: the pool goes on."""
+
+    def grade(self, student_id, notebook, parts=None):
+        result = StudentResult(student_id, {"p": PartResult("p", 1.0, 1.0, "passed")})
+        if student_id == "a":
+            result.isolation = lambda: None  # nothing a pipe can carry
+        return result
+
+    monkeypatch.setattr(Grader, "grade", grade)  # before the fork: the grading process has it too
+    monkeypatch.setattr(Grader, "warm_up", lambda self: None)
+    submissions = [SimpleNamespace(student_id=student, notebook=Path("unused.ipynb")) for student in "ab"]
+    with GradingPool(kit, 1) as pool:
+        results = {submission.student_id: result for submission, result in pool.grade(submissions)}
+    assert results["a"].parts["p"].status == "error" and results["a"].score == 0
+    assert "could not record this submission's result" in results["a"].failure
+    assert results["b"].parts["p"].status == "passed"
