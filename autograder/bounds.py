@@ -25,6 +25,12 @@ default `Limits.file_bytes`)."""
 NOTEBOOK_CELLS = 2000
 """The most cells a notebook may have (the assignments have fewer than 30)."""
 
+NOTEBOOK_CONTAINERS = 200_000
+"""The most JSON objects and arrays a notebook may hold, counted as the `{` and `[` in its
+file (in strings too, so a count over-estimates): each is a Python object, in memory
+several times its size in the file, when the notebook is parsed. The assignments' hold
+fewer than 300; outputs of printed arrays or JSON can hold many more."""
+
 # --- text from a worker: errors, program reports, output (sandbox.py, grader.py) -------
 
 NAME_CHARS = 100

@@ -32,7 +32,7 @@ from typing import Sequence
 
 import nbformat
 
-from .bounds import NOTEBOOK_BYTES, NOTEBOOK_CELLS, MiB
+from .bounds import NOTEBOOK_BYTES, NOTEBOOK_CELLS, NOTEBOOK_CONTAINERS, MiB
 
 NBFORMAT_MAJOR = 4
 KINDS = ("given", "answer", "test", "markdown", "other")
@@ -191,9 +191,10 @@ def load_assignment(source: str | Path) -> Assignment:
 def _read_notebook(path: Path) -> nbformat.NotebookNode:
     """Read and validate a notebook file, or raise SubmissionError saying what is wrong.
 
-    At most bounds.NOTEBOOK_BYTES are read and bounds.NOTEBOOK_CELLS cells parsed, so the
-    time and memory this takes are bounded whatever the file holds; JSON nested too deep
-    to parse is a SubmissionError too.
+    At most bounds.NOTEBOOK_BYTES are read, holding at most bounds.NOTEBOOK_CONTAINERS JSON
+    objects and arrays, and at most bounds.NOTEBOOK_CELLS cells are given to nbformat, so
+    the time and memory this takes are bounded whatever the file holds; JSON nested too
+    deep to parse is a SubmissionError too.
     """
     if not path.exists():
         raise SubmissionError(f"{path.name} does not exist; submit the .ipynb file of the assignment")
@@ -208,6 +209,12 @@ def _read_notebook(path: Path) -> nbformat.NotebookNode:
                 "outputs (in Jupyter: Edit > Clear Outputs of All Cells), save it and submit it again"
             )
         text = data.decode("utf-8")
+        if text.count("{") + text.count("[") > NOTEBOOK_CONTAINERS:  # before json.loads builds them all
+            raise SubmissionError(
+                f"{path.name} holds more than {NOTEBOOK_CONTAINERS} JSON objects and lists (in its outputs, most "
+                "likely), more than the grader reads; clear its outputs (in Jupyter: Edit > Clear Outputs of All "
+                "Cells), save it and submit it again"
+            )
     except UnicodeDecodeError:
         raise SubmissionError(
             f"{path.name} is not a text file (not UTF-8), so it is not a Jupyter notebook; "

@@ -301,6 +301,21 @@ def test_a_notebook_with_too_many_cells_is_not_read(assignment, tmp_path):
         build_program(assignment, path)
 
 
+def test_a_notebook_of_too_many_json_objects_is_not_parsed(assignment, tmp_path):
+    """A notebook under the size cap whose outputs hold more than
+    bounds.NOTEBOOK_CONTAINERS JSON objects and lists (each a Python object, several
+    times its size in the file, once parsed) is refused before it is parsed."""
+    nb = json.loads(config.source_notebook(ASSIGNMENT).read_text())
+    code = next(cell for cell in nb["cells"] if cell["cell_type"] == "code")
+    code["outputs"] = [{"output_type": "display_data", "metadata": {},
+                        "data": {"application/json": [{"a": 1}] * bounds.NOTEBOOK_CONTAINERS}}]
+    path = tmp_path / "objects.ipynb"
+    path.write_text(json.dumps(nb))
+    assert path.stat().st_size < bounds.NOTEBOOK_BYTES
+    with pytest.raises(SubmissionError, match=f"more than {bounds.NOTEBOOK_CONTAINERS} JSON objects and lists"):
+        build_program(assignment, path)
+
+
 # --- results, feedback and recording ----------------------------------------------------
 
 def test_text_is_cut_and_made_safe():
