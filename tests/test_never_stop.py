@@ -347,6 +347,19 @@ def test_results_hold_only_safe_capped_text_and_distinct_notes():
     page.encode("utf-8")
 
 
+def test_the_worst_page_is_within_its_stated_bound():
+    """A result with every text as long as a forged reply could make it, all of it the
+    character that escapes longest (`"`), gives a page within bounds.feedback_bytes."""
+    worst = '"' * 1_000_000
+    parts = {f"part{i}": PartResult(f"part{i}", 0.0, 1.0, "error", worst) for i in range(5)}
+    result = StudentResult(worst[:10_000], parts, isolation=worst)
+    for i in range(2 * bounds.NOTES):
+        result.add_note(f"{i}{worst}")
+    result.add_note(worst, chars=bounds.OUTPUT_CHARS, always=True)
+    page = feedback.render(result, ASSIGNMENT).encode("utf-8")
+    assert bounds.feedback_bytes(5) // 2 < len(page) <= bounds.feedback_bytes(5)
+
+
 def test_a_student_whose_recording_fails_does_not_stop_the_others(tmp_path):
     """If writing one student's gradebook row fails, a warning says so and the students
     after them are recorded as usual (gradebook, feedback, report)."""
