@@ -142,8 +142,8 @@ def _send_result(connection: Connection, position: int, student_id: str, result:
     except Exception as error:
         print(f"warning: the result of {student_id} could not be sent back:\n{traceback.format_exc()}",
               file=sys.stderr)
-        reason = f"the grader could not record this submission's result ({type(error).__name__}); your " \
-                 "instructor can see why"
+        reason = (f"the grader could not record this submission's result ({type(error).__name__}); your "
+                  "instructor can see why")
         failed = StudentResult(student_id, failure=reason)
         for grade_id, part in result.parts.items():
             failed.parts[grade_id] = PartResult(grade_id, 0.0, part.max_score, "error", reason)
