@@ -28,7 +28,7 @@ from tqdm import tqdm
 # Only light modules here: the grader (nbformat, and torch for the later assignments) and
 # the gradebook (nbgrader) take seconds to import, so `grade` imports the grader once its
 # zygotes are importing theirs, and the gradebook once its grading processes are forked.
-from . import config, export, feedback, reports, sandbox
+from . import bounds, config, export, feedback, reports, sandbox
 from .results import report_json
 from .submissions import SubmissionPathError, open_submissions
 
@@ -167,8 +167,13 @@ def protected_folders(submissions, course_dir: Path) -> list[Path]:
 
 def keep_autograded_copy(submission, assignment: str, course_dir: Path) -> None:
     """Put the graded notebook where nbgrader keeps autograded ones, so formgrader
-    can open the submission next to its scores."""
+    can open the submission next to its scores. A file over bounds.NOTEBOOK_BYTES was
+    not read (its feedback says so) and is not copied either: copying costs time and
+    disk in its size, which the student chose."""
     target = course_dir / "autograded" / submission.student_id / assignment / f"{assignment}.ipynb"
+    if submission.notebook.stat().st_size > bounds.NOTEBOOK_BYTES:
+        target.unlink(missing_ok=True)  # an earlier copy is not this submission
+        return
     target.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(submission.notebook, target)
 

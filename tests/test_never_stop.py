@@ -406,3 +406,20 @@ def test_a_result_that_cannot_be_sent_back_is_that_students_error(kit, monkeypat
     assert results["a"].parts["p"].status == "error" and results["a"].score == 0
     assert "could not record this submission's result" in results["a"].failure
     assert results["b"].parts["p"].status == "passed"
+
+
+def test_a_notebook_over_the_size_cap_is_not_copied(tmp_path):
+    """The autograded copy of a notebook over bounds.NOTEBOOK_BYTES (which the grader
+    did not read) is not made, and an earlier copy of the student's is removed; a
+    notebook under the cap is copied as before."""
+    huge = tmp_path / "huge.ipynb"
+    with huge.open("wb") as file:
+        file.truncate(bounds.NOTEBOOK_BYTES + 1)  # sparse: no time or disk to write
+    target = tmp_path / "course" / "autograded" / "s" / ASSIGNMENT / f"{ASSIGNMENT}.ipynb"
+    target.parent.mkdir(parents=True)
+    target.write_text("an earlier submission")
+    cli.keep_autograded_copy(SimpleNamespace(student_id="s", notebook=huge), ASSIGNMENT, tmp_path / "course")
+    assert not target.exists()
+    cli.keep_autograded_copy(SimpleNamespace(student_id="s", notebook=config.source_notebook(ASSIGNMENT)),
+                             ASSIGNMENT, tmp_path / "course")
+    assert target.read_bytes() == config.source_notebook(ASSIGNMENT).read_bytes()
