@@ -28,7 +28,7 @@ from tqdm import tqdm
 # Only light modules here: the grader (nbformat, and torch for the later assignments) and
 # the gradebook (nbgrader) take seconds to import, so `grade` imports the grader once its
 # zygotes are importing theirs, and the gradebook once its grading processes are forked.
-from . import config, export, feedback, reports, sandbox
+from . import bounds, config, export, feedback, reports, sandbox
 from .results import report_json
 from .submissions import SubmissionPathError, open_submissions
 
@@ -125,15 +125,18 @@ def grade(args) -> int:
 def record_all(graded, kit, count, args, recorder):
     """Record each (submission, result) of `graded` (a pool's grading of `count`
     submissions) as it arrives. Each finished student is written at once (gradebook, by
-    `recorder`; feedback, report), so an interrupt keeps them all."""
+    `recorder`; feedback, report), so an interrupt keeps them all; a step that fails for
+    one student is a warning, and the others are still recorded."""
     results = []
     bar = tqdm(total=count, desc=f"grading {kit.name}", unit="student")
     try:
         for submission, result in graded:
-            recorder.record(result)
-            feedback.write_feedback(result, kit.name, args.course)
-            keep_autograded_copy(submission, kit.name, args.course)
-            reports.update(args.course, kit.name, [result])
+            steps = {"the gradebook": lambda: recorder.record(result),
+                     "the feedback": lambda: feedback.write_feedback(result, kit.name, args.course),
+                     "the autograded copy": lambda: keep_autograded_copy(submission, kit.name, args.course),
+                     "the report": lambda: reports.update(args.course, kit.name, [result])}
+            for what, step in steps.items():
+                record_step(what, step, result.student_id)
             results.append(result)
             bar.update()
             bar.set_postfix(last=f"{result.student_id} {result.score:g}/{result.max_score:g}")
@@ -142,6 +145,16 @@ def record_all(graded, kit, count, args, recorder):
     finally:
         bar.close()
     return results, False
+
+
+def record_step(what: str, step, student_id: str) -> None:
+    """Run `step`, which writes `what` for one student; if it fails, say so on stderr
+    and go on (an interrupt still ends the run)."""
+    try:
+        step()
+    except Exception as error:
+        print(f"\nwarning: {what} of {student_id!r} could not be written ({type(error).__name__}: {error}); "
+              "the other students are recorded", file=sys.stderr)
 
 
 def protected_folders(submissions, course_dir: Path) -> list[Path]:
@@ -156,8 +169,13 @@ def protected_folders(submissions, course_dir: Path) -> list[Path]:
 
 def keep_autograded_copy(submission, assignment: str, course_dir: Path) -> None:
     """Put the graded notebook where nbgrader keeps autograded ones, so formgrader
-    can open the submission next to its scores."""
+    can open the submission next to its scores. A file over bounds.NOTEBOOK_BYTES was
+    not read (its feedback says so) and is not copied either: copying costs time and
+    disk in its size, which the student chose."""
     target = course_dir / "autograded" / submission.student_id / assignment / f"{assignment}.ipynb"
+    if submission.notebook.stat().st_size > bounds.NOTEBOOK_BYTES:
+        target.unlink(missing_ok=True)  # an earlier copy is not this submission
+        return
     target.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(submission.notebook, target)
 
