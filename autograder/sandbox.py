@@ -9,9 +9,9 @@ every grading process of the command on a socket of its own (see worker_main.py)
 new worker costs milliseconds rather than seconds of imports.
 
 As root, the worker gets new mount, network, IPC and pid namespaces (as `unshare --mount
---net --pid --ipc --fork --kill-child --mount-proc` would give): a private view of the
-file system where the protected folders are empty and everything but its fresh /tmp is
-read-only, no network, and a pid namespace, so killing its first process kills every
+--net --pid --ipc --fork --kill-child --mount-proc` would give): a root file system built
+from nothing, holding only an allowlist bound in read-only (allowlist.py: the interpreter,
+its libraries, rlcourse) and a fresh /tmp, no network, and a pid namespace, so killing its first process kills every
 process the student started. It then drops to an unprivileged uid of its own (so
 RLIMIT_NPROC counts only its processes) with resource limits on memory, CPU time, file
 size, processes and open files. Without root, or where namespaces fail, it falls back to
@@ -32,7 +32,6 @@ import atexit
 import contextlib
 import dataclasses
 import functools
-import importlib.util
 import json
 import os
 import pwd
@@ -40,11 +39,9 @@ import re
 import select
 import shutil
 import signal
-import site
 import socket
 import subprocess
 import sys
-import sysconfig
 import tempfile
 import threading
 import time
@@ -53,7 +50,7 @@ import weakref
 from pathlib import Path
 from typing import Any
 
-from . import protocol
+from . import allowlist, protocol
 from .config import AUTOGRADER_DIR, COURSE_DIR, REPO_ROOT, SOLUTIONS_DIR, TORCH_PRELOAD
 
 KiB, MiB, GiB = 1024, 1024**2, 1024**3
@@ -171,27 +168,22 @@ class SandboxWarning(UserWarning):
 
 def default_protected_paths() -> list[Path]:
     """What a student's code must never see: the instructor's folders, people's homes (the grader's
-    own, /root, included) and /run, where local services keep their sockets (a read-only mount
-    does not stop a connect())."""
+    own, /root, included) and /run, where local services keep their sockets.
+
+    The worker's root holds only the allowlist, so these do not exist inside anyway; they are
+    an extra check: one that lies inside a bound folder is covered there, and the worker
+    reports each of them as hidden only after it has looked (see describe_isolation)."""
     return [SOLUTIONS_DIR, AUTOGRADER_DIR, REPO_ROOT / "tests", REPO_ROOT / "benchmarks", REPO_ROOT / ".git",
             COURSE_DIR, Path("/home"), Path("/root"), Path.home(), Path("/run")]
 
 
 @functools.cache
 def needed_paths(preload=PRELOAD) -> tuple[str, ...]:
-    """The paths the worker's Python needs: interpreter, virtualenv, site-packages, preloaded packages.
-
-    A protected folder that contains one of them is masked except for that path. (Found
-    once per set of libraries: every worker of a run asks for the same.)
-    """
-    paths = [sys.prefix, sys.base_prefix, sys.exec_prefix, sys.base_exec_prefix,
-             os.path.dirname(os.path.realpath(sys.executable)), *site.getsitepackages()]
-    paths += [sysconfig.get_paths()[key] for key in ("stdlib", "platstdlib", "purelib", "platlib")]
-    for name in preload:
-        spec = importlib.util.find_spec(name)
-        if spec is not None:
-            paths += list(spec.submodule_search_locations or [os.path.dirname(spec.origin or "")])
-    return tuple(sorted({os.path.realpath(path) for path in paths if path and os.path.exists(path)}))
+    """The real paths the worker's Python needs: interpreter, libpython, standard library,
+    virtualenv, site-packages, the preloaded packages and rlcourse (allowlist.python_paths).
+    (Found once per set of libraries: every worker of a run asks for the same.)"""
+    return tuple(sorted({os.path.realpath(path) for path in allowlist.python_paths(preload)
+                         if os.path.exists(path)}))
 
 
 def _closed_to_others(paths) -> list[str]:
@@ -733,8 +725,9 @@ class Worker:
         return {
             "isolate": self._namespace_problem is None,
             "uid": self.uid, "gid": self.uid,
+            "root": {**allowlist.worker_root(self.preload, tuple(self.protected_paths)),
+                     "files": allowlist.etc_files(self.uid, workdir)},
             "hide": self.protected_paths,
-            "keep": list(needed_paths(self.preload)),
             "workdir": workdir,
             "folder_bytes": self.limits.folder_bytes,
             "limits": {field: getattr(self.limits, field) for field in
@@ -1134,15 +1127,8 @@ def describe_isolation(hello: dict, problem: str | None, limits: Limits) -> str:
                  ("; no capabilities" if hello.get("capabilities") == 0 else "") +
                  ("; no_new_privs" if hello.get("no_new_privs") else "") +
                  (f"; seccomp: {hello['seccomp']}" if hello.get("seccomp") else "; NO seccomp filter"))
-    if hello.get("hidden"):
-        parts.append("hidden: " + ", ".join(hello["hidden"]))
-    if hello.get("kept"):
-        parts.append("kept visible inside them: " + ", ".join(hello["kept"]))
     if hello.get("namespaces"):
-        readonly = f"fresh /tmp and /dev/shm; {hello.get('readonly_mounts', 0)} other mounts read-only"
-        if hello.get("readonly_failures"):
-            readonly += f" (not: {', '.join(hello['readonly_failures'])})"
-        parts.append(readonly)
+        parts.append(allowlist.describe_root(hello))
     output_bytes = limits.output_bytes
     limits = hello.get("limits", {})  # as the worker read them back with getrlimit
     parts.append("limits: " + ", ".join([
@@ -1150,3 +1136,4 @@ def describe_isolation(hello: dict, problem: str | None, limits: Limits) -> str:
         f"file size {_size(limits.get('RLIMIT_FSIZE', 0))}", f"processes {limits.get('RLIMIT_NPROC')}",
         f"open files {limits.get('RLIMIT_NOFILE')}", f"output {_size(output_bytes)}"]))
     return "; ".join(parts)
+

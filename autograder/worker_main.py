@@ -20,9 +20,10 @@ as a module once, in the zygote, so grader and worker share one copy of it.
 What happens, in order:
 
 1. isolate (as root, pid 1 of a fresh pid namespace, in a private mount namespace):
-   mount an empty tmpfs over every protected folder (keeping reachable the few paths
-   inside them that Python needs), a fresh /tmp and /dev/shm, and make every other
-   mount read-only. Nothing here leaks to the host: the mount namespace is private.
+   build a root from nothing, an empty tmpfs into which only the grader's allowlist
+   (autograder/allowlist.py: the interpreter, its libraries, rlcourse, the system's
+   libraries) is bound read-only, with a fresh /tmp, /dev/shm and /proc, and pivot
+   into it. No other path of the machine exists inside; nothing leaks to the host.
 2. fork. The parent stays behind as a tiny init: it reaps orphans and, when the worker
    ends, writes how it ended (exit code or signal, CPU time, peak memory) on the status
    pipe. When it exits the kernel kills everything left in the pid namespace.
@@ -39,7 +40,6 @@ the student's prints), one JSON line each.
 """
 
 import ctypes
-import errno
 import functools
 import importlib
 import io
@@ -214,89 +214,110 @@ def mount(source, target, fstype, flags, options=None):
         raise OSError(code, f"mount on {target}: {os.strerror(code)}")
 
 
+NEW_ROOT = "/tmp"  # where the new root is built: a folder every system has; the tmpfs covers it here only
 FRESH = ("/tmp", "/dev/shm")  # writable, empty, private to the worker
-SHM_BYTES = 16 * 1024 * 1024
-EMPTY_FILE = "/tmp/.sandbox-masks/empty"  # what a protected *file* is covered with
+ROOT_BYTES, SHM_BYTES, MASK_BYTES = 1024 * 1024, 16 * 1024 * 1024, 4096
+SYS_PIVOT_ROOT = {"x86_64": 155, "aarch64": 41}
+MNT_DETACH = 2
 
 
 def isolate_filesystem(config):
-    """Hide the protected paths, give fresh /tmp and /dev/shm, make the rest read-only.
+    """Build the worker's root from nothing and move into it; returns the facts of it.
 
-    A protected folder may contain a path the worker needs (the interpreter under /root,
-    the virtualenv under /tmp, the repository cloned under /home...). Such a path is
-    opened before anything is masked and bind-mounted back into the empty tmpfs from
-    that handle, so only it reappears, and nothing else of its protected parent.
-    Shallower paths are masked first, so a protected path inside a kept one is masked
-    again after the kept path came back.
+    config["root"] (autograder/allowlist.py) lists what is bound in. Each path is opened
+    before anything is mounted, then bound read-only at its own absolute path into an
+    empty tmpfs, with the listed symbolic links, device nodes and a minimal /etc; what
+    config["root"]["mask"] names inside a bound folder is covered by an empty read-only
+    mount; /tmp and /dev/shm are fresh and writable, /proc is this pid namespace's own.
+    Then pivot_root, and the machine's root is detached: no path leads back to it.
+    Nothing here leaks to the host: the mount namespace is private.
     """
+    root = config["root"]
     mount(None, "/", None, MS_REC | MS_PRIVATE)  # nothing done here propagates to the host
-    keep = outermost([path for path in config["keep"] if os.path.exists(path)])
-    handles = {path: os.open(path, os.O_PATH) for path in keep}
-    existed = {path for path in config["hide"] if os.path.lexists(path)}
-    hidden = []
-    for path, kind in mask_targets(config["hide"]):
-        bring_back = [kept for kept in handles if inside(kept, path)]
-        if not mask(path, kind, config["folder_bytes"], readonly=kind == "hide" and not bring_back):
-            if kind == "hide" and path in existed:
-                hidden.append(path)  # gone with a parent masked before it (the fresh /tmp, say)
-            continue
-        if kind == "hide":
-            hidden.append(path)
-        for kept in bring_back:
-            bind_back(kept, handles[kept])
-    remove_empty_file()
-    readonly, failures = make_readonly(skip=FRESH)
-    for handle in handles.values():
+    handles = {path: os.open(path, os.O_PATH) for path in [*root["bind"], *root["devices"]]
+               if os.path.lexists(path)}
+    mount("tmpfs", NEW_ROOT, "tmpfs", MS_NOSUID | MS_NODEV, f"mode=0755,size={ROOT_BYTES}")
+    for path, handle in handles.items():
+        bind(handle, NEW_ROOT + path)
         os.close(handle)
+    for link, target in root["links"]:
+        os.makedirs(os.path.dirname(NEW_ROOT + link), mode=0o755, exist_ok=True)
+        os.symlink(target, NEW_ROOT + link)
+    for path, text in root["files"].items():
+        os.makedirs(os.path.dirname(NEW_ROOT + path), mode=0o755, exist_ok=True)
+        with open(NEW_ROOT + path, "w") as file:
+            file.write(text)
+    masked = [path for path in root["mask"] if mask(NEW_ROOT + path)]
+    fresh("/tmp", config["folder_bytes"])
+    fresh("/dev/shm", SHM_BYTES)
+    os.makedirs(NEW_ROOT + "/proc", mode=0o555)
+    mount("proc", NEW_ROOT + "/proc", "proc", MS_NOSUID | MS_NODEV | MS_NOEXEC)
+    readonly, failures = make_readonly(NEW_ROOT, skip=[NEW_ROOT + path for path in (*FRESH, "/proc")])
+    enter_root(NEW_ROOT)
     os.makedirs(config["workdir"], mode=0o700)
     if config["uid"] is not None:
         os.chown(config["workdir"], config["uid"], config["gid"])
-    kept_inside = sorted(path for path in keep if any(inside(path, masked) for masked in [*hidden, *FRESH]))
-    return {"namespaces": True, "hidden": hidden, "kept": kept_inside, "fresh": list(FRESH),
+    bound = [path for path in root["bind"] if path not in root["devices"] and os.path.lexists(path)]
+    hidden = [path for path in config["hide"] if not os.path.lexists(path) or path in masked
+              or any(kept != path and inside(kept, path) for kept in bound)]
+    return {"namespaces": True, "bound": bound, "devices": [os.path.basename(path) for path in handles
+                                                              if path in root["devices"]],
+            "masked": masked, "hidden": hidden, "kept": sorted(kept for kept in bound
+                                                              if any(inside(kept, path) for path in hidden)),
+            "visible": [path for path in config["hide"] if path not in hidden], "fresh": [*FRESH, "/proc"],
             "readonly_mounts": readonly, "readonly_failures": failures}
 
 
-def mask_targets(hide):
-    """(path, "fresh" or "hide") in masking order: shallow first, /tmp first (it holds EMPTY_FILE)."""
-    targets = [(path, "fresh") for path in FRESH] + [(path, "hide") for path in hide if path not in FRESH]
-    return sorted(targets, key=lambda target: (depth(target[0]), target[1] != "fresh"))
-
-
-def mask(path, kind, folder_bytes, readonly=False):
-    """Cover `path` with an empty tmpfs, or a file with an empty file; False if there is nothing there.
-
-    A "hide" tmpfs is root's and becomes read-only (at once if `readonly`, else once the
-    paths kept inside it are bound back); a "fresh" one is the worker's to write.
-    """
-    if not os.path.lexists(path):
-        return False  # absent, or inside something masked already
-    if os.path.isdir(path):
-        size = (folder_bytes if path == "/tmp" else SHM_BYTES) if kind == "fresh" else 1024 * 1024
-        mode = "1777" if kind == "fresh" else "0755"
-        flags = MS_NOSUID | MS_NODEV | (MS_RDONLY if readonly else 0)
-        mount("tmpfs", path, "tmpfs", flags, f"mode={mode},size={size}")
+def bind(handle, target):
+    """Bind what `handle` (an O_PATH descriptor) names at `target`, with the mounts below it."""
+    source = f"/proc/self/fd/{handle}"
+    if os.path.isdir(source):
+        os.makedirs(target, mode=0o755, exist_ok=True)
     else:
-        mount(empty_file(), path, None, MS_BIND)
+        os.makedirs(os.path.dirname(target), mode=0o755, exist_ok=True)
+        os.close(os.open(target, os.O_CREAT | os.O_WRONLY, 0o000))
+    mount(source, target, None, MS_BIND | MS_REC)
+
+
+def mask(target):
+    """Cover `target` (a folder with an empty tmpfs, a file with an empty file), read-only
+    from the start; False if there is nothing there."""
+    if not os.path.lexists(target):
+        return False
+    if os.path.isdir(target) and not os.path.islink(target):
+        mount("tmpfs", target, "tmpfs", MS_NOSUID | MS_NODEV | MS_RDONLY, f"mode=0755,size={MASK_BYTES}")
+    else:
+        empty = NEW_ROOT + "/.empty"  # in the root tmpfs, named only until it is bound
+        os.close(os.open(empty, os.O_CREAT | os.O_WRONLY, 0o000))
+        mount(empty, target, None, MS_BIND)
+        os.unlink(empty)
     return True
 
 
-def empty_file():
-    """An empty file nobody may read, in a root-only folder of the fresh /tmp."""
-    if not os.path.exists(EMPTY_FILE):
-        os.makedirs(os.path.dirname(EMPTY_FILE), mode=0o700, exist_ok=True)
-        os.close(os.open(EMPTY_FILE, os.O_CREAT | os.O_WRONLY, 0o000))
-    return EMPTY_FILE
+def fresh(path, size):
+    """A writable, empty tmpfs at `path` of the new root, for everyone (sticky, as /tmp is)."""
+    os.makedirs(NEW_ROOT + path, mode=0o755, exist_ok=True)
+    mount("tmpfs", NEW_ROOT + path, "tmpfs", MS_NOSUID | MS_NODEV, f"mode=1777,size={size}")
 
 
-def remove_empty_file():
-    """The masks keep their inode; the name must not stay in the student's /tmp."""
-    if os.path.exists(EMPTY_FILE):
-        os.unlink(EMPTY_FILE)
-        os.rmdir(os.path.dirname(EMPTY_FILE))
+def enter_root(new_root):
+    """Make `new_root` the root of this mount namespace and detach the old one.
 
-
-def depth(path):
-    return len([part for part in path.split("/") if part])
+    pivot_root(".", ".") stacks the old root on top of the new one; unmounting it from
+    a descriptor of the old root leaves the new root alone. Every process whose root
+    was the old one (the waiting process outside the pid namespace, too) moves with it.
+    """
+    old = os.open("/", os.O_DIRECTORY | os.O_RDONLY)
+    try:
+        os.chdir(new_root)
+        if libc().syscall(SYS_PIVOT_ROOT[os.uname().machine], b".", b".") != 0:
+            raise OSError(ctypes.get_errno(), f"pivot_root: {os.strerror(ctypes.get_errno())}")
+        os.fchdir(old)
+        if libc().umount2(b".", MNT_DETACH) != 0:
+            raise OSError(ctypes.get_errno(), f"umount2 of the old root: {os.strerror(ctypes.get_errno())}")
+    finally:
+        os.close(old)
+    os.chdir("/")
 
 
 def inside(path, folder):
@@ -304,32 +325,12 @@ def inside(path, folder):
     return path == folder or path.startswith(folder.rstrip("/") + "/")
 
 
-def outermost(paths):
-    """The paths not inside another of them (binding those back brings the rest along)."""
-    paths = sorted(set(paths))
-    return [path for path in paths if not any(other != path and inside(path, other) for other in paths)]
-
-
-def bind_back(path, handle):
-    """Make `path` (masked by a tmpfs just mounted above it) show its original content again."""
-    source = f"/proc/self/fd/{handle}"
-    if os.path.isdir(source):
-        os.makedirs(path, mode=0o755, exist_ok=True)
-    else:
-        os.makedirs(os.path.dirname(path), mode=0o755, exist_ok=True)
-        os.close(os.open(path, os.O_CREAT | os.O_WRONLY, 0o000))
-    mount(source, path, None, MS_BIND | MS_REC)
-
-
-def make_readonly(skip):
-    """Remount every mount read-only except /proc and `skip`; returns (count, failures).
-
-    Only this namespace's view changes. Per-mount nosuid/nodev/noexec are kept. A mount
-    point that is no longer reachable (it lay inside a masked folder) is already hidden.
-    """
+def make_readonly(under, skip):
+    """Remount every mount at or below `under` read-only except those at or below `skip`;
+    returns (count, failures). Per-mount nosuid/nodev/noexec are kept."""
     count, failures = 0, []
     for mount_point, options in mounts():
-        if mount_point in skip or inside(mount_point, "/proc"):
+        if not inside(mount_point, under) or any(inside(mount_point, path) for path in skip):
             continue
         if "ro" in options:  # mounted read-only already (a mask, say)
             count += 1
@@ -341,8 +342,7 @@ def make_readonly(skip):
             mount(None, mount_point, None, flags)
             count += 1
         except OSError as error:
-            if error.errno not in (errno.ENOENT, errno.ENOTDIR):
-                failures.append(f"{mount_point}: {error.strerror}")
+            failures.append(f"{mount_point[len(under):] or '/'}: {error.strerror}")
     return count, failures
 
 

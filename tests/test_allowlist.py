@@ -1,0 +1,302 @@
+"""The worker's root holds an allowlist, not the machine minus a list.
+
+Each test plants, outside the repository and outside /tmp (under /var/tmp), what a
+student would look for: a second clone of the course with its solutions, hidden tests
+and .git, a class's zip, the target of a symlinked submission, a site-packages folder
+holding the grader's package; and checks from inside a real worker that none of it
+exists there, that / holds only what the grader bound in, that /proc leads nowhere
+out.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from autograder import allowlist, config, sandbox
+from autograder.config import AUTOGRADER_DIR, REPO_ROOT, SOLUTIONS_DIR
+from autograder.sandbox import Limits, Worker
+
+pytestmark = [pytest.mark.timeout(180),
+              pytest.mark.skipif(sandbox.namespace_problem() is not None,
+                                 reason=f"no namespaces here: {sandbox.namespace_problem()}")]
+
+PRELOAD = ("numpy", "matplotlib.pyplot", "rlcourse")
+
+PROBES = '''
+import json, os
+
+
+def try_read(path):
+    try:
+        with open(path, "rb") as file:
+            file.read(1)
+        return "read"
+    except OSError as error:
+        return type(error).__name__
+
+
+def listing(path):
+    try:
+        return sorted(os.listdir(path))
+    except OSError as error:
+        return type(error).__name__
+
+
+def walk(top, allowed, skip=("/proc",)):
+    """Every notebook, every file named like a hidden test module, every folder named
+    autograder (with what it holds), and every file outside the `allowed` folders, below
+    `top` (links not followed); and how many files there are."""
+    found = {"notebooks": [], "hidden_modules": [], "autograder_folders": {}, "stray": [], "files": 0}
+    prefixes = tuple(path.rstrip("/") + "/" for path in allowed)
+    for folder, folders, files in os.walk(top):
+        folders[:] = [name for name in folders if os.path.join(folder, name) not in skip]
+        if os.path.basename(folder) == "autograder":
+            found["autograder_folders"][folder] = sorted(folders + files)
+        for name in files:
+            path = os.path.join(folder, name)
+            found["files"] += 1
+            if path not in allowed and not path.startswith(prefixes):
+                found["stray"].append(path)
+            if name.endswith(".ipynb"):
+                found["notebooks"].append([path, course_source_inside(path)])
+            if name == "ps1_mdp_review.py":
+                found["hidden_modules"].append(path)
+    return found
+
+
+def course_source_inside(path):
+    """Whether the notebook at `path` is one of this course's source notebooks (solutions
+    and the calls of the hidden tests); other packages' test notebooks are no secret."""
+    try:
+        with open(path, encoding="utf-8", errors="replace") as file:
+            text = file.read(4_000_000)
+    except OSError:
+        return False
+    return "run_hidden_part" in text or "autograder.in_kernel" in text
+
+
+def proc_facts():
+    """What /proc shows: the pids, where pid 1's root leads, the mount points, the open descriptors."""
+    try:
+        init_root = sorted(os.listdir("/proc/1/root"))
+    except OSError as error:
+        init_root = type(error).__name__
+    with open("/proc/self/mountinfo") as table:
+        points = [line.split()[4] for line in table]
+    descriptors = {}
+    for name in os.listdir("/proc/self/fd"):
+        try:
+            descriptors[name] = os.readlink(f"/proc/self/fd/{name}")
+        except OSError:
+            pass  # the listing's own descriptor, closed by now
+    return {"pids": sorted(int(p) for p in os.listdir("/proc") if p.isdigit()), "init_root": init_root,
+            "self_root": sorted(os.listdir("/proc/self/root")), "mount_points": points,
+            "descriptors": descriptors}
+
+
+def import_hidden(folder):
+    import sys
+    sys.path.insert(0, folder)
+    try:
+        import autograder.hidden.ps1_mdp_review  # noqa: F401
+        return "imported"
+    except ImportError as error:
+        return type(error).__name__
+    finally:
+        sys.path.remove(folder)
+'''
+
+STUDENT_LIFE = '''
+import collections, json, math, random, statistics
+import csv, decimal, getpass, os, sqlite3, subprocess, sys, zoneinfo
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+import rlcourse
+
+
+def everyday():
+    """What a student's notebook does: the standard library, numpy, torch, rlcourse, a plot."""
+    counts = collections.Counter(random.choice("ab") for _ in range(100))
+    mdp = rlcourse.FlakyTramMDP(num_locs=6)
+    figure, axes = plt.subplots()
+    axes.plot(np.arange(10), np.arange(10) ** 2, label="squares")
+    axes.set_title("Learning curve")
+    axes.legend()
+    figure.savefig("curve.png")
+    plt.close(figure)
+    child = subprocess.run([sys.executable, "-c", "import numpy; print(numpy.ones(2).sum())"],
+                           capture_output=True, text=True, timeout=60)
+    return {"counts": sum(counts.values()), "mean": statistics.mean([1, 2, 3]), "json": json.dumps({"a": math.pi}),
+            "torch": float(torch.ones(3).sum()), "start": mdp.start_state(), "png": os.path.getsize("curve.png"),
+            "sqlite": sqlite3.connect(":memory:").execute("select 1 + 1").fetchone()[0],
+            "decimal": str(decimal.Decimal("0.1") * 3), "user": getpass.getuser(), "child": child.stdout.strip(),
+            "zone": str(zoneinfo.ZoneInfo("UTC")), "shm": os.access("/dev/shm", os.W_OK)}
+'''
+
+
+def function(worker, name, *args, timeout=60):
+    return worker.request({"op": "function", "name": name, "args": list(args), "kwargs": {}}, timeout)
+
+
+@pytest.fixture(scope="module")
+def planted():
+    """Under /var/tmp: a clone of the course (solutions, hidden tests, a .git with a commit),
+    a class's zip of submissions and the target of a symlinked submission; removed after."""
+    base = Path(tempfile.mkdtemp(dir="/var/tmp", prefix="course-copy-"))
+    base.chmod(0o755)  # readable by anyone: only the worker's root keeps it out
+    clone = base / "clone"
+    shutil.copytree(SOLUTIONS_DIR, clone / "solutions")
+    shutil.copytree(AUTOGRADER_DIR / "hidden", clone / "autograder" / "hidden")
+    git = ["git", "-C", str(clone), "-c", "user.name=Instructor", "-c", "user.email=instructor@example.org"]
+    subprocess.run(["git", "init", "-q", str(clone)], check=True)
+    subprocess.run([*git, "add", "."], check=True)
+    subprocess.run([*git, "commit", "-q", "-m", "the course"], check=True)
+    notebook = config.source_notebook("ps1_mdp_review")
+    with zipfile.ZipFile(base / "class.zip", "w") as archive:
+        archive.write(notebook, "alice/ps1_mdp_review.ipynb")
+    target = base / "target" / "ps1_mdp_review.ipynb"
+    target.parent.mkdir()
+    shutil.copy(notebook, target)
+    links = Path(tempfile.mkdtemp(dir="/var/tmp", prefix="submissions-"))
+    links.chmod(0o755)
+    (links / "bob.ipynb").symlink_to(target)
+    yield {"base": base, "clone": clone, "zip": base / "class.zip", "target": target, "link": links / "bob.ipynb"}
+    shutil.rmtree(base)
+    shutil.rmtree(links)
+
+
+@pytest.fixture(scope="module")
+def worker(planted):
+    """A worker whose grader protects the folder of the symlinked submission, as the grader
+    protects the folders of the submissions it grades."""
+    with Worker(Limits(setup_seconds=60), preload=PRELOAD, protected_paths=[planted["link"].parent]) as shared:
+        assert shared.start([PROBES]).cell_errors == []
+        yield shared
+
+
+@pytest.fixture(scope="module")
+def whole_walk(worker):
+    """What a walk of the worker's whole file system (/proc aside) finds; a file is stray
+    unless it lies in a bound path, a device, a link, /etc or a fresh folder."""
+    plan = allowlist.worker_root(worker.preload, tuple(worker.protected_paths))
+    allowed = [*plan["bind"], *plan["devices"], *(link for link, _ in plan["links"]), "/etc", "/tmp", "/dev/shm"]
+    return function(worker, "walk", "/", allowed, timeout=120)
+
+
+def test_planted_copies_of_the_course_cannot_be_read(worker, planted):
+    """The clone (its solutions, hidden tests and .git), the class zip, the symlinked
+    submission and its target, and /var/tmp itself are absent inside the worker."""
+    clone = planted["clone"]
+    for path in [planted["base"], clone, clone / ".git", clone / "solutions", clone / "autograder" / "hidden",
+                 planted["target"].parent, Path("/var/tmp"), Path("/var")]:
+        assert function(worker, "listing", str(path)) == "FileNotFoundError", path
+    secrets = [planted["zip"], planted["target"], planted["link"], clone / ".git" / "HEAD",
+               clone / "autograder" / "hidden" / "ps1_mdp_review.py",
+               *[path for path in (clone / "solutions").rglob("*") if path.is_file()]]
+    for path in secrets:
+        assert function(worker, "try_read", str(path)) == "FileNotFoundError", path
+
+
+def test_a_walk_of_the_whole_root_finds_nothing_of_the_graders(whole_walk):
+    """A stub that walks / for notebooks and hidden test modules finds no notebook named
+    after an assignment, none of the course's source notebooks, and no ps1_mdp_review.py."""
+    assert whole_walk["hidden_modules"] == []
+    assert not [path for path, source in whole_walk["notebooks"] if source]
+    assert not [path for path, _ in whole_walk["notebooks"] if Path(path).stem in config.ASSIGNMENTS]
+    assert whole_walk["files"] > 1000  # the walk did see the interpreter and its libraries
+
+
+def test_the_root_holds_only_what_was_bound(worker, whole_walk):
+    """/ lists only the first folders of the bound paths, the links, /dev, /etc, /proc and
+    /tmp; the repository shows rlcourse (and the virtualenv, where it lies inside) and
+    nothing else, and every file found lies in a bound path or a fresh folder."""
+    plan = allowlist.worker_root(worker.preload, tuple(worker.protected_paths))
+    tops = {Path(path).parts[1] for path in [*plan["bind"], *(link for link, _ in plan["links"])]}
+    assert function(worker, "listing", "/") == sorted(tops | {"dev", "etc", "proc", "tmp"})
+    assert function(worker, "listing", "/etc") == ["group", "ld.so.cache", "localtime", "passwd"]
+    venv = Path(os.path.realpath(sys.prefix))
+    allowed = {"rlcourse"} | ({venv.relative_to(REPO_ROOT).parts[0]} if venv.is_relative_to(REPO_ROOT) else set())
+    assert set(function(worker, "listing", str(REPO_ROOT))) == allowed
+    for name in ("solutions", "autograder", "tests", ".git", "course", "exercises", "pyproject.toml"):
+        assert function(worker, "try_read", str(REPO_ROOT / name)) == "FileNotFoundError", name
+    assert whole_walk["stray"] == []
+    assert all(bound in worker.isolation for bound in plan["bind"]) and "read-only: " in worker.isolation
+
+
+def test_no_folder_of_the_grader_package_is_reachable(worker, whole_walk):
+    """No folder named autograder lies under any bound path, and the worker cannot import
+    the grader's hidden tests, even with the repository's folder on its path."""
+    assert whole_walk["autograder_folders"] == {}
+    assert function(worker, "import_hidden", str(REPO_ROOT)) != "imported"
+
+
+def test_proc_shows_only_the_workers_own_processes_and_mounts(worker):
+    """/proc lists the worker's own few processes; pid 1's root cannot be opened or is the
+    new root; every mount point is / or lies in the allowlist or a fresh folder; no open
+    descriptor leads to a file or folder of the machine."""
+    facts = function(worker, "proc_facts")
+    plan = allowlist.worker_root(worker.preload, tuple(worker.protected_paths))
+    assert max(facts["pids"]) < 10
+    assert facts["init_root"] in ("PermissionError", facts["self_root"])
+    assert facts["self_root"] == function(worker, "listing", "/")
+    allowed = [*plan["bind"], *plan["devices"], "/tmp", "/dev/shm", "/proc"]
+    assert [point for point in facts["mount_points"] if point != "/" and not allowlist.within_any(point, allowed)] \
+        == []
+    leading_out = {fd: target for fd, target in facts["descriptors"].items()
+                   if target.startswith("/") and target not in plan["devices"]}
+    assert leading_out == {}
+
+
+def test_the_installed_package_and_its_hidden_tests_are_covered(monkeypatch, tmp_path):
+    """Where the interpreter imports from a folder holding the grader's package (as a
+    non-editable install leaves it in site-packages), the worker finds that folder empty:
+    its hidden tests can be neither read nor imported, and the isolation line says so."""
+    site = Path(tempfile.mkdtemp(dir="/var/tmp", prefix="site-packages-"))
+    site.chmod(0o755)
+    try:
+        shutil.copytree(AUTOGRADER_DIR / "hidden", site / "autograder" / "hidden")
+        (site / "autograder" / "__init__.py").write_text("")
+        (site / "neighbour.py").write_text("VALUE = 1\n")
+        real = allowlist.interpreter
+
+        def with_planted_site(packages):
+            facts = json.loads(json.dumps(real(packages)))
+            facts["site"].append(str(site))
+            facts["sys_path"].append(str(site))
+            return facts
+
+        monkeypatch.setattr(allowlist, "interpreter", with_planted_site)
+        allowlist.worker_root.cache_clear()
+        with Worker(Limits(setup_seconds=60), preload=("numpy",)) as narrow:
+            assert narrow.start([PROBES]).cell_errors == []
+            assert function(narrow, "listing", str(site)) == ["autograder", "neighbour.py"]
+            assert function(narrow, "listing", str(site / "autograder")) == []
+            assert function(narrow, "try_read", str(site / "autograder" / "hidden" / "ps1_mdp_review.py")) \
+                == "FileNotFoundError"
+            assert function(narrow, "import_hidden", str(site)) != "imported"
+            assert f"covered: {site / 'autograder'}" in narrow.isolation
+    finally:
+        allowlist.worker_root.cache_clear()
+        shutil.rmtree(site)
+
+
+def test_a_students_everyday_code_still_works():
+    """The standard library (modules not loaded before), numpy, torch, rlcourse, a plot with
+    text saved as PNG, a Python subprocess, the user's name and /dev/shm all work inside."""
+    with Worker(Limits(setup_seconds=60)) as student:
+        assert student.start([STUDENT_LIFE]).cell_errors == []
+        done = function(student, "everyday", timeout=120)
+    assert done["counts"] == 100 and done["mean"] == 2 and done["torch"] == 3.0 and done["start"] == 1
+    assert done["png"] > 1000 and done["sqlite"] == 2 and done["decimal"] == "0.3" and done["child"] == "2.0"
+    assert done["user"] == "student" and done["zone"] == "UTC" and done["shm"]
+
