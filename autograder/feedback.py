@@ -35,6 +35,20 @@ def feedback_path(course_dir: Path, assignment: str, student_id: str) -> Path:
     return course_dir / "feedback" / student_id / assignment / f"{assignment}.html"
 
 
+def sandbox_summary(isolation: str) -> str:
+    """What a student may read of the sandbox (`StudentResult.isolation`): its kind and its
+    limits. Never a path of the grader's machine: the instructor's isolation line names
+    what was bound in and hidden, which would tell a student where to aim."""
+    if not isolation:
+        return "not started"
+    if isolation.startswith("private mount"):
+        kind = "its own file system holding only Python and the course's libraries, no network, an unprivileged user"
+    else:
+        kind = "resource limits only"
+    limits = [item for item in isolation.partition("limits: ")[2].split(", ") if item and "/" not in item]
+    return f"{kind}; limits: {', '.join(limits)}" if limits else kind
+
+
 def render(result: StudentResult, assignment: str) -> str:
     """The feedback page of one student, as HTML (every student-supplied text escaped)."""
     rows = "\n".join(
@@ -53,7 +67,7 @@ def render(result: StudentResult, assignment: str) -> str:
 {rows}
 </table>
 {f"<h2>Notes on your submission</h2><ul>{notes}</ul>" if notes else ""}
-<p class="small">Your code ran in an isolated sandbox ({html.escape(result.isolation or "not started")}).
+<p class="small">Your code ran in an isolated sandbox ({html.escape(sandbox_summary(result.isolation))}).
 Each part is judged by behaviour: any correct implementation gets full marks.</p>
 </body></html>
 """

@@ -5,7 +5,7 @@ student would look for: a second clone of the course with its solutions, hidden 
 and .git, a class's zip, the target of a symlinked submission, a site-packages folder
 holding the grader's package; and checks from inside a real worker that none of it
 exists there, that / holds only what the grader bound in, that /proc leads nowhere
-out.
+out, and that the student's feedback names no path of the grader's machine.
 """
 
 from __future__ import annotations
@@ -23,6 +23,8 @@ import pytest
 
 from autograder import allowlist, config, sandbox
 from autograder.config import AUTOGRADER_DIR, REPO_ROOT, SOLUTIONS_DIR
+from autograder.feedback import render
+from autograder.results import PartResult, StudentResult
 from autograder.sandbox import Limits, Worker
 
 pytestmark = [pytest.mark.timeout(180),
@@ -300,3 +302,13 @@ def test_a_students_everyday_code_still_works():
     assert done["png"] > 1000 and done["sqlite"] == 2 and done["decimal"] == "0.3" and done["child"] == "2.0"
     assert done["user"] == "student" and done["zone"] == "UTC" and done["shm"]
 
+
+def test_the_feedback_page_names_no_path_of_the_graders_machine(worker):
+    """The page tells the student what kind of sandbox ran and its limits, but none of
+    the paths the isolation line names (bound, hidden, kept)."""
+    result = StudentResult("alice", {"q": PartResult("q", 1, 1, "passed")}, isolation=worker.isolation)
+    page = render(result, "ps1_mdp_review")
+    hello = worker._hello
+    named = [*hello["bound"], *hello["hidden"], *hello["kept"], str(REPO_ROOT), "/root", "/usr/lib", "/run"]
+    assert [path for path in named if path in page] == []
+    assert "no network" in page and "memory 2 GiB" in page
