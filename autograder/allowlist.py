@@ -29,16 +29,19 @@ from __future__ import annotations
 import functools
 import json
 import os
+import struct
 import subprocess
 import sys
 from pathlib import Path
 
 GRADER_PACKAGE = "autograder"
+PT_INTERP = 3  # the ELF program header that names the dynamic loader
 DEVICES = ("/dev/null", "/dev/zero", "/dev/full", "/dev/random", "/dev/urandom")
 # The standard streams and descriptors, as a system's /dev has them (they lead into /proc/self).
 DEVICE_LINKS = {"/dev/fd": "/proc/self/fd", "/dev/stdin": "/proc/self/fd/0", "/dev/stdout": "/proc/self/fd/1",
                 "/dev/stderr": "/proc/self/fd/2"}
-# Programs (a student's subprocess, ctypes' library search), shared libraries, the
+# Programs (a student's subprocess, ctypes' library search), shared libraries (the
+# multiarch folders; the whole of /lib and /usr/lib on a system without them), the
 # loader's cache, locale data, time zones, and fonts (matplotlib's font list names
 # system fonts, which it opens when it draws text).
 SYSTEM_PATHS = ("/usr/bin", "/bin", "/lib64", "/usr/lib64", "/lib/{multiarch}", "/usr/lib/{multiarch}",
@@ -102,13 +105,13 @@ def worker_root(preload=(), protected=()) -> dict:
     (the grader's package wherever the interpreter could import it, and the protected
     paths that lie there).
     """
-    multiarch = interpreter(top_level(preload))["multiarch"]
-    wanted = [*python_paths(preload), *(path.format(multiarch=multiarch) for path in SYSTEM_PATHS if
-                                        multiarch or "{multiarch}" not in path)]
+    facts = interpreter(top_level(preload))
+    system = [os.path.normpath(path.format(multiarch=facts["multiarch"])) for path in SYSTEM_PATHS]
+    wanted = [*python_paths(preload), elf_interpreter(facts["executable"]), *system]
     binds, links = resolve(wanted)
     links = {**{link: target for link, target in links.items() if not within_any(link, binds)}, **DEVICE_LINKS}
-    return {"bind": binds, "links": sorted(map(list, links.items())), "devices": [d for d in DEVICES
-                                                                                   if os.path.exists(d)],
+    devices = [device for device in DEVICES if os.path.exists(device)]
+    return {"bind": binds, "links": sorted(map(list, links.items())), "devices": devices,
             "mask": masks(binds, preload, protected)}
 
 
@@ -123,11 +126,30 @@ def masks(binds, preload, protected) -> list[str]:
     return sorted({path for path in real if within_any(path, binds)})
 
 
+def elf_interpreter(executable: str) -> str | None:
+    """The dynamic loader a 64-bit ELF executable names (its PT_INTERP), which every new
+    process of it needs (a student's subprocess); None for anything else."""
+    with open(executable, "rb") as file:
+        header = file.read(64)
+        if header[:4] != b"\x7fELF" or header[4] != 2:
+            return None
+        order = "<" if header[5] == 1 else ">"
+        table, = struct.unpack_from(order + "Q", header, 32)  # e_phoff: where the program headers lie
+        entry_size, entries = struct.unpack_from(order + "HH", header, 54)  # e_phentsize, e_phnum
+        for index in range(entries):
+            file.seek(table + index * entry_size)
+            kind, _, offset, _, _, size = struct.unpack(order + "IIQQQQ", file.read(40))
+            if kind == PT_INTERP:
+                file.seek(offset)
+                return file.read(size).rstrip(b"\0").decode()
+    return None
+
+
 def resolve(wanted) -> tuple[list[str], dict[str, str]]:
     """(the outermost real paths of `wanted` that exist, {symbolic link: target} met on the way)."""
     real, links = set(), {}
     for path in wanted:
-        if os.path.lexists(path):
+        if path and os.path.lexists(path):
             links.update(links_on_the_way(path))
             real.add(os.path.realpath(path))
     return sorted(path for path in real if not any(other != path and inside(path, other) for other in real)), links

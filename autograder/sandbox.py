@@ -638,8 +638,9 @@ class Worker:
     """A sandboxed process running one submission's code and answering the grader's requests.
 
     limits: what the worker may use (see Limits).
-    protected_paths: paths hidden from the worker on top of default_protected_paths()
-        (the grader adds the folders holding the submissions).
+    protected_paths: paths checked hidden on top of default_protected_paths() (the grader
+        adds the folders holding the submissions); nothing outside the allowlist exists
+        inside anyway, and one that lies inside a bound folder is covered there.
     seed: random, numpy and torch are seeded with it before the first cell runs.
     name: the worker's name ("student", "reference"): its working folder and its messages.
     preload: modules imported before the student's code, so their import time is not the student's.

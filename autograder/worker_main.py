@@ -232,10 +232,21 @@ def isolate_filesystem(config):
     Then pivot_root, and the machine's root is detached: no path leads back to it.
     Nothing here leaks to the host: the mount namespace is private.
     """
-    root = config["root"]
     mount(None, "/", None, MS_REC | MS_PRIVATE)  # nothing done here propagates to the host
+    masked = build_root(config["root"], config["folder_bytes"])
+    readonly, failures = make_readonly(NEW_ROOT, skip=[NEW_ROOT + path for path in (*FRESH, "/proc")])
+    enter_root(NEW_ROOT)
+    os.makedirs(config["workdir"], mode=0o700)
+    if config["uid"] is not None:
+        os.chown(config["workdir"], config["uid"], config["gid"])
+    return {"namespaces": True, **root_facts(config, masked), "fresh": [*FRESH, "/proc"],
+            "readonly_mounts": readonly, "readonly_failures": failures}
+
+
+def build_root(root, folder_bytes):
+    """Build the new root at NEW_ROOT, still writable; returns the paths it covered (masked)."""
     handles = {path: os.open(path, os.O_PATH) for path in [*root["bind"], *root["devices"]]
-               if os.path.lexists(path)}
+               if os.path.lexists(path)}  # before NEW_ROOT's tmpfs covers what lies below it
     mount("tmpfs", NEW_ROOT, "tmpfs", MS_NOSUID | MS_NODEV, f"mode=0755,size={ROOT_BYTES}")
     for path, handle in handles.items():
         bind(handle, NEW_ROOT + path)
@@ -248,24 +259,25 @@ def isolate_filesystem(config):
         with open(NEW_ROOT + path, "w") as file:
             file.write(text)
     masked = [path for path in root["mask"] if mask(NEW_ROOT + path)]
-    fresh("/tmp", config["folder_bytes"])
+    fresh("/tmp", folder_bytes)
     fresh("/dev/shm", SHM_BYTES)
     os.makedirs(NEW_ROOT + "/proc", mode=0o555)
     mount("proc", NEW_ROOT + "/proc", "proc", MS_NOSUID | MS_NODEV | MS_NOEXEC)
-    readonly, failures = make_readonly(NEW_ROOT, skip=[NEW_ROOT + path for path in (*FRESH, "/proc")])
-    enter_root(NEW_ROOT)
-    os.makedirs(config["workdir"], mode=0o700)
-    if config["uid"] is not None:
-        os.chown(config["workdir"], config["uid"], config["gid"])
-    bound = [path for path in root["bind"] if path not in root["devices"] and os.path.lexists(path)]
+    return masked
+
+
+def root_facts(config, masked):
+    """What the worker reports of its root, looked at after the pivot: what is bound in,
+    and which protected paths show nothing of theirs (absent, covered, or only the way
+    to a bound path: those are "kept"); any other is "visible"."""
+    root = config["root"]
+    bound = [path for path in root["bind"] if os.path.lexists(path)]
     hidden = [path for path in config["hide"] if not os.path.lexists(path) or path in masked
               or any(kept != path and inside(kept, path) for kept in bound)]
-    return {"namespaces": True, "bound": bound, "devices": [os.path.basename(path) for path in handles
-                                                              if path in root["devices"]],
-            "masked": masked, "hidden": hidden, "kept": sorted(kept for kept in bound
-                                                              if any(inside(kept, path) for path in hidden)),
-            "visible": [path for path in config["hide"] if path not in hidden], "fresh": [*FRESH, "/proc"],
-            "readonly_mounts": readonly, "readonly_failures": failures}
+    return {"bound": bound, "devices": [os.path.basename(path) for path in root["devices"] if os.path.exists(path)],
+            "masked": masked, "hidden": hidden,
+            "kept": [kept for kept in bound if any(inside(kept, path) for path in hidden)],
+            "visible": [path for path in config["hide"] if path not in hidden]}
 
 
 def bind(handle, target):

@@ -312,3 +312,18 @@ def test_the_feedback_page_names_no_path_of_the_graders_machine(worker):
     named = [*hello["bound"], *hello["hidden"], *hello["kept"], str(REPO_ROOT), "/root", "/usr/lib", "/run"]
     assert [path for path in named if path in page] == []
     assert "no network" in page and "memory 2 GiB" in page
+
+
+def test_the_plan_reaches_the_loader_and_the_libraries_on_any_layout(monkeypatch):
+    """The dynamic loader the interpreter names is reachable through the bound paths and
+    links; on a system without multiarch folders the whole of /usr/lib is bound instead."""
+    plan = allowlist.worker_root(PRELOAD)
+    loader = allowlist.elf_interpreter(os.path.realpath(sys.executable))
+    assert loader and allowlist.within_any(os.path.realpath(loader), plan["bind"])
+    real = allowlist.interpreter
+    monkeypatch.setattr(allowlist, "interpreter", lambda packages: {**real(packages), "multiarch": ""})
+    allowlist.worker_root.cache_clear()
+    try:
+        assert os.path.realpath("/usr/lib") in allowlist.worker_root(PRELOAD)["bind"]
+    finally:
+        allowlist.worker_root.cache_clear()
