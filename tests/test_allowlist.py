@@ -262,13 +262,17 @@ def test_proc_shows_only_the_workers_own_processes_and_mounts(worker):
 def test_the_installed_package_and_its_hidden_tests_are_covered(monkeypatch, tmp_path):
     """Where the interpreter imports from a folder holding the grader's package (as a
     non-editable install leaves it in site-packages), the worker finds that folder empty:
-    its hidden tests can be neither read nor imported, and the isolation line says so."""
+    its hidden tests can be neither read nor imported, and the isolation line says so.
+    A protected folder or file inside a bound folder is covered the same way."""
     site = Path(tempfile.mkdtemp(dir="/var/tmp", prefix="site-packages-"))
     site.chmod(0o755)
     try:
         shutil.copytree(AUTOGRADER_DIR / "hidden", site / "autograder" / "hidden")
         (site / "autograder" / "__init__.py").write_text("")
         (site / "neighbour.py").write_text("VALUE = 1\n")
+        (site / "submissions").mkdir()
+        shutil.copy(config.source_notebook("ps1_mdp_review"), site / "submissions" / "alice.ipynb")
+        (site / "notes.txt").write_text("where the solutions are")
         real = allowlist.interpreter
 
         def with_planted_site(packages):
@@ -279,14 +283,19 @@ def test_the_installed_package_and_its_hidden_tests_are_covered(monkeypatch, tmp
 
         monkeypatch.setattr(allowlist, "interpreter", with_planted_site)
         allowlist.worker_root.cache_clear()
-        with Worker(Limits(setup_seconds=60), preload=("numpy",)) as narrow:
+        protected = [site / "submissions", site / "notes.txt"]
+        with Worker(Limits(setup_seconds=60), preload=("numpy",), protected_paths=protected) as narrow:
             assert narrow.start([PROBES]).cell_errors == []
-            assert function(narrow, "listing", str(site)) == ["autograder", "neighbour.py"]
+            assert function(narrow, "listing", str(site)) == ["autograder", "neighbour.py", "notes.txt", "submissions"]
+            assert function(narrow, "listing", str(site / "submissions")) == []
+            assert function(narrow, "try_read", str(site / "notes.txt")) == "PermissionError"
+            assert function(narrow, "try_read", str(site / "neighbour.py")) == "read"
             assert function(narrow, "listing", str(site / "autograder")) == []
             assert function(narrow, "try_read", str(site / "autograder" / "hidden" / "ps1_mdp_review.py")) \
                 == "FileNotFoundError"
             assert function(narrow, "import_hidden", str(site)) != "imported"
             assert f"covered: {site / 'autograder'}" in narrow.isolation
+            assert str(site / "submissions") in narrow.isolation and "VISIBLE" not in narrow.isolation
     finally:
         allowlist.worker_root.cache_clear()
         shutil.rmtree(site)
