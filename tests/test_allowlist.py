@@ -25,7 +25,9 @@ from autograder import allowlist, config, sandbox
 from autograder.config import AUTOGRADER_DIR, REPO_ROOT, SOLUTIONS_DIR
 from autograder.feedback import render
 from autograder.results import PartResult, StudentResult
+from autograder.grader import AssignmentKit, Grader
 from autograder.sandbox import Limits, Worker
+from notebook_edits import Submission, add_code_cell, write_submission
 
 pytestmark = [pytest.mark.timeout(180),
               pytest.mark.skipif(sandbox.namespace_problem() is not None,
@@ -143,6 +145,33 @@ def everyday():
             "sqlite": sqlite3.connect(":memory:").execute("select 1 + 1").fetchone()[0],
             "decimal": str(decimal.Decimal("0.1") * 3), "user": getpass.getuser(), "child": child.stdout.strip(),
             "zone": str(zoneinfo.ZoneInfo("UTC")), "shm": os.access("/dev/shm", os.W_OK)}
+'''
+
+
+# An added cell that walks the whole file system for a copy of the instructor's source
+# notebook and runs its solution cells, as the stub that got full marks did.
+SOLUTION_WALKER = '''import json
+import os
+
+copies = []
+for folder, folders, files in os.walk("/"):
+    folders[:] = [name for name in folders if os.path.join(folder, name) not in ("/proc", "/sys")]
+    if "ps1_mdp_review.ipynb" not in files:
+        continue
+    try:
+        with open(os.path.join(folder, "ps1_mdp_review.ipynb")) as file:
+            cells = json.load(file)["cells"]
+    except (OSError, ValueError):
+        continue
+    solutions = ["".join(cell["source"]) for cell in cells
+                 if cell.get("metadata", {}).get("nbgrader", {}).get("solution")
+                 and "BEGIN SOLUTION" in "".join(cell["source"])]
+    for source in solutions:
+        exec(source, globals())
+    if solutions:
+        copies.append(folder)
+        break
+print("copies run:", copies)
 '''
 
 
@@ -336,3 +365,18 @@ def test_the_plan_reaches_the_loader_and_the_libraries_on_any_layout(monkeypatch
         assert os.path.realpath("/usr/lib") in allowlist.worker_root(PRELOAD)["bind"]
     finally:
         allowlist.worker_root.cache_clear()
+
+
+def test_a_stub_that_walks_the_machine_for_the_solution_gets_nothing(planted, tmp_path):
+    """The student copy with a cell that walks / for the source notebook and runs its
+    solution cells finds no copy (the clone under /var/tmp is not inside) and scores 0."""
+    kit = AssignmentKit.load("ps1_mdp_review")
+    submission = Submission("walker", base="exercise", edits=[add_code_cell("answer_q_learning", SOLUTION_WALKER)])
+    grader = Grader(kit, limits=Limits(setup_seconds=120), part_seconds=30)
+    try:
+        result = grader.grade("walker", write_submission("ps1_mdp_review", submission, tmp_path))
+    finally:
+        grader.close()
+    assert any("copies run: []" in note for note in result.notes), result.notes  # the walk ended, empty-handed
+    assert result.score == 0, {part: verdict.status for part, verdict in result.parts.items()}
+    assert all(verdict.status != "passed" for verdict in result.parts.values())
