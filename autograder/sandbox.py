@@ -11,7 +11,8 @@ new worker costs milliseconds rather than seconds of imports.
 As root, the worker gets new mount, network, IPC and pid namespaces (as `unshare --mount
 --net --pid --ipc --fork --kill-child --mount-proc` would give): a root file system built
 from nothing, holding only an allowlist bound in read-only (allowlist.py: the interpreter,
-its libraries, rlcourse) and a fresh /tmp, no network, and a pid namespace, so killing its first process kills every
+its libraries, rlcourse) and a fresh /tmp; no network; and a pid namespace, so killing
+its first process kills every
 process the student started. It then drops to an unprivileged uid of its own (so
 RLIMIT_NPROC counts only its processes) with resource limits on memory, CPU time, file
 size, processes and open files. Without root, or where namespaces fail, it falls back to
@@ -726,8 +727,9 @@ class Worker:
         return {
             "isolate": self._namespace_problem is None,
             "uid": self.uid, "gid": self.uid,
-            "root": {**allowlist.worker_root(self.preload, tuple(self.protected_paths)),
-                     "files": allowlist.etc_files(self.uid, workdir)},
+            "root": None if self._namespace_problem else {
+                **allowlist.worker_root(self.preload, tuple(self.protected_paths)),
+                "files": allowlist.etc_files(self.uid, workdir)},
             "hide": self.protected_paths,
             "workdir": workdir,
             "folder_bytes": self.limits.folder_bytes,
