@@ -43,6 +43,7 @@ the student's prints), one JSON line each.
 """
 
 import ctypes
+import errno
 import functools
 import importlib
 import io
