@@ -8,38 +8,108 @@ kinds of session give the same answers:
 - `WorkerSession` talks to a sandboxed worker process (how this grader runs);
 - `KernelSession` calls objects in the current interpreter (how plain nbgrader runs
   the same hidden tests inside the student's kernel, for comparison).
+
+A reply is data from an adversary (student code can answer requests in the worker's
+place), so each call states what it must return and the session checks the reply
+before the hidden test sees it:
+
+    chosen = agent.calls("get_action", [(state,)] * 1000, returns=valid_action(mdp.actions(state)))
+
+is exactly 1000 valid actions, or the part is "error" with a message saying what came
+back ("a batch of 1000 get_action calls came back with 0 results").
 """
 
 from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
+from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 from rlcourse.rl import RLAlgorithm
 
 from . import protocol
+from .replies import ANYTHING, INTEGER, NOTHING, BadReply, Returns, one_of, shown, valid_action
 from .sandbox import WorkerError
+
+# What `exists` may answer, besides None.
+KINDS_OF_NAME = one_of(("class", "function", "other"), "None, \"class\", \"function\" or \"other\"")
+
+
+@dataclass(frozen=True)
+class Request:
+    """One request to a session and what its reply must be (see `replies`).
+
+    op: the request itself (see `protocol`); text: the call as a message shows it,
+    e.g. "get_action(3)".
+    """
+
+    op: dict
+    returns: Returns
+    text: str
 
 
 class Session(ABC):
-    """The classes and functions of one notebook (a student's or the reference's)."""
+    """The classes and functions of one notebook (a student's or the reference's).
+
+    Every reply is checked against its request before a hidden test sees it (a batch
+    answers with exactly one result per request, each of the kind its request states);
+    a reply that is not is a `BadReply`, tagged with this session.
+    """
+
+    def __init__(self):
+        self.handles: set[int] = set()  # every handle `new` has answered so far
 
     def new(self, class_name: str, **kwargs) -> Agent:
-        """Build `class_name(**kwargs)` in the notebook and return a handle to it."""
-        return Agent(self, self._request({"op": "new", "class": class_name, "kwargs": kwargs}))
+        """Build `class_name(**kwargs)` in the notebook and return a handle to it (an
+        integer the session has not answered before)."""
+        handle = self._request({"op": "new", "class": class_name, "kwargs": kwargs})
+        if not INTEGER.accepts(handle) or handle in self.handles:
+            raise self.bad_reply(f"building {class_name} answered the handle {shown(handle)}, "
+                                 "which is not a new object's (an integer not handed out before)")
+        self.handles.add(handle)
+        return Agent(self, handle)
 
-    def function(self, name: str, *args, **kwargs) -> Any:
-        """Call the notebook's function `name` and return its result as plain data."""
-        return self._request({"op": "function", "name": name, "args": list(args), "kwargs": kwargs})
+    def function(self, name: str, *args, returns: Returns, **kwargs) -> Any:
+        """Call the notebook's function `name`; its result, as plain data, which `returns` accepts."""
+        request = Request({"op": "function", "name": name, "args": list(args), "kwargs": kwargs}, returns,
+                          describe_call(name, args, kwargs))
+        return self.answer(request)
 
     def exists(self, name: str) -> str | None:
         """"class", "function" or "other" if the notebook defines `name`, else None."""
-        return self._request({"op": "exists", "name": name})
+        kind = self._request({"op": "exists", "name": name})
+        if kind is not None and not KINDS_OF_NAME.accepts(kind):
+            raise self.bad_reply(f"asked whether {name} is defined, the notebook answered {shown(kind)}, "
+                                 f"which is not {KINDS_OF_NAME.what}")
+        return kind
 
     def seed(self, seed: int) -> None:
         """Seed the notebook's global generators (random, numpy, torch)."""
-        self._request({"op": "seed", "seed": seed})
+        self.answer(Request({"op": "seed", "seed": seed}, NOTHING, f"seeding the generators with {seed}"))
+
+    def answer(self, request: Request) -> Any:
+        """Carry out one request; its reply, checked against `request.returns`."""
+        return self.checked(request, self._request(request.op))
+
+    def batch(self, requests: Sequence[Request]) -> list:
+        """Carry out `requests` in one round trip; their replies, one per request, each
+        checked against its request's `returns`."""
+        replies = self._request({"op": "batch", "ops": [request.op for request in requests]})
+        if not isinstance(replies, list) or len(replies) != len(requests):
+            got = (f"{len(replies)} result{'' if len(replies) == 1 else 's'}" if isinstance(replies, list)
+                   else shown(replies))
+            raise self.bad_reply(f"a batch of {describe_batch(requests)} came back with {got}")
+        return [self.checked(request, reply) for request, reply in zip(requests, replies)]
+
+    def checked(self, request: Request, reply: Any) -> Any:
+        """`reply`, if `request.returns` accepts it; else a BadReply saying what came back."""
+        if not request.returns.accepts(reply):
+            raise self.bad_reply(f"{request.text} returned {shown(reply)}, which is not {request.returns.what}")
+        return reply
+
+    def bad_reply(self, message: str) -> BadReply:
+        return BadReply(message, session=self)
 
     def memo(self, key, compute: Callable[[], Any]) -> Any:
         """`compute()`, remembered under `key` where the session keeps a memo.
@@ -52,56 +122,79 @@ class Session(ABC):
 
     @abstractmethod
     def _request(self, op: dict) -> Any:
-        """Carry out one request (see `protocol`) and return its decoded value."""
+        """Carry out one request (see `protocol`) and return its decoded value, unchecked."""
+
+
+def describe_call(name: str, args: Sequence, kwargs: dict | None = None) -> str:
+    """A call as a message shows it: "get_action(3)", with long arguments cut."""
+    shown_args = [shown(a) for a in args] + [f"{k}={shown(v)}" for k, v in (kwargs or {}).items()]
+    return f"{name}({', '.join(shown_args)})"
+
+
+def describe_batch(requests: Sequence[Request]) -> str:
+    """"1000 get_action calls", or "37 calls (incorporate_feedback, get_parameters)"."""
+    names = list(dict.fromkeys(request.op.get("method") or request.op.get("op") for request in requests))
+    if len(names) == 1:
+        return f"{len(requests)} {names[0]} calls"
+    return f"{len(requests)} calls ({', '.join(map(str, names[:4]))}{', ...' if len(names) > 4 else ''})"
 
 
 class Agent:
-    """A handle to an object that lives in a session."""
+    """A handle to an object that lives in a session. Each call states what it must
+    return (`returns`, see `replies`); the session checks the reply before it is seen."""
 
     def __init__(self, session: Session, handle: int):
         self.session = session
         self.handle = handle
 
-    def op(self, method: str, *args, **kwargs) -> dict:
-        """The request that calls `method(*args, **kwargs)` on the object."""
-        return {"op": "call", "handle": self.handle, "method": method, "args": list(args), "kwargs": kwargs}
+    def request(self, method: str, *args, returns: Returns, **kwargs) -> Request:
+        """The request that calls `method(*args, **kwargs)` on the object, for `Session.batch`."""
+        op = {"op": "call", "handle": self.handle, "method": method, "args": list(args), "kwargs": kwargs}
+        return Request(op, returns, describe_call(method, args, kwargs))
 
-    def call(self, method: str, *args, **kwargs) -> Any:
-        return self.session._request(self.op(method, *args, **kwargs))
+    def call(self, method: str, *args, returns: Returns, **kwargs) -> Any:
+        """`method(*args, **kwargs)` on the object; its result, which `returns` accepts."""
+        return self.session.answer(self.request(method, *args, returns=returns, **kwargs))
 
-    def calls(self, method: str, argument_lists: Sequence[Sequence]) -> list:
-        """Call `method` once per argument list, in one round trip; return the results."""
-        return self.session._request({"op": "batch", "ops": [self.op(method, *args) for args in argument_lists]})
+    def calls(self, method: str, argument_lists: Sequence[Sequence], *, returns: Returns) -> list:
+        """Call `method` once per argument list, in one round trip; exactly one result
+        per argument list, each accepted by `returns`."""
+        return self.session.batch([self.request(method, *args, returns=returns) for args in argument_lists])
 
-    def get(self, attribute: str) -> Any:
-        return self.session._request({"op": "get", "handle": self.handle, "attribute": attribute})
+    def get(self, attribute: str, *, returns: Returns) -> Any:
+        """The object's (dotted) `attribute`, which `returns` accepts."""
+        op = {"op": "get", "handle": self.handle, "attribute": attribute}
+        return self.session.answer(Request(op, returns, f"the attribute {attribute}"))
 
 
 class RemoteAgent(RLAlgorithm):
     """An `Agent` handle dressed as an RLAlgorithm, so `rlcourse.simulate` (which runs
     in the grader, out of the student's reach) can drive it.
 
-    Feedback has no answer, so it waits and travels with the next `get_action` in
-    one round trip; `flush()` sends what is left after the last rollout. An error
-    in feedback therefore surfaces at the next call, within the same part.
+    valid_actions(state): the actions `get_action(state)` may return; any other reply
+    is a BadReply. Feedback has no answer, so it waits and travels with the next
+    `get_action` in one round trip; `flush()` sends what is left after the last rollout.
+    An error in feedback therefore surfaces at the next call, within the same part.
     """
 
-    def __init__(self, agent: Agent):
+    def __init__(self, agent: Agent, valid_actions: Callable[[Any], Sequence]):
         self.agent = agent
-        self.waiting: list[dict] = []
+        self.valid_actions = valid_actions
+        self.waiting: list[Request] = []
 
     def get_action(self, state):
-        ops = self.waiting + [self.agent.op("get_action", state)]
-        self.waiting = []
-        return self.agent.session._request({"op": "batch", "ops": ops})[-1]
+        asked = self.agent.request("get_action", state, returns=valid_action(self.valid_actions(state)))
+        requests, self.waiting = self.waiting + [asked], []
+        return self.agent.session.batch(requests)[-1]
 
     def incorporate_feedback(self, state, action, reward, next_state, is_end):
-        self.waiting.append(self.agent.op("incorporate_feedback", state, action, reward, next_state, is_end))
+        self.waiting.append(self.agent.request("incorporate_feedback", state, action, reward, next_state, is_end,
+                                               returns=ANYTHING))
 
     def flush(self) -> None:
         if self.waiting:
-            ops, self.waiting = self.waiting, []
-            self.agent.session._request({"op": "batch", "ops": ops})
+            requests, self.waiting = self.waiting, []
+            self.agent.session.batch(requests)
 
 
 class WorkerSession(Session):
@@ -113,6 +206,7 @@ class WorkerSession(Session):
     from the reference's."""
 
     def __init__(self, worker, memo: dict | None = None):
+        super().__init__()
         self.worker = worker
         self.budget = float("inf")
         self.timeout = float("inf")
@@ -145,6 +239,7 @@ class KernelSession(Session):
     """
 
     def __init__(self, namespace: dict):
+        super().__init__()
         self.namespace = namespace
         self.objects: list = []
 

@@ -497,19 +497,19 @@ HOSTILE = [
         Edit(EPS, "return self.rng.choice(actions)", "return [self.rng.choice(actions)]"),
         Edit(EPS, "return max(actions, key=lambda action: self.q_value(state, action))",
              "return [max(actions, key=lambda action: self.q_value(state, action))]")]),
-        {"epsilon_greedy": "failed", "sarsa": FAILED_OR_ERROR, "q_learning": "passed"},
-        ("a behaviour differed", "which is not one of the valid actions")),
+        {"epsilon_greedy": "error", "sarsa": FAILED_OR_ERROR, "q_learning": "passed"},
+        ("your code raised an error", "which is not one of the valid actions")),
     Hostile(Submission("q_value_returns_a_string", edits=[Edit(
         QL, "    def incorporate_feedback(", "    def q_value(self, state, action):\n"
         "        return str(self.Q[(state, action)])\n\n    def incorporate_feedback(")]),
-        {"epsilon_greedy": "passed", "q_learning": "failed", "learning": "failed"},
-        ("a behaviour differed", "it must return a finite number")),
+        {"epsilon_greedy": "passed", "q_learning": "error", "learning": "failed"},
+        ("your code raised an error", "which is not a finite number")),
     Hostile(Submission("get_action_returns_a_lambda", edits=[
         Edit(EPS, "return self.rng.choice(actions)", "return lambda: self.rng.choice(actions)"),
         Edit(EPS, "return max(actions, key=lambda action: self.q_value(state, action))",
              "return lambda: max(actions, key=lambda action: self.q_value(state, action))")]),
         {"epsilon_greedy": FAILED_OR_ERROR, "monte_carlo": "passed"},
-        ("builtins.function", "more characters cut")),
+        ("builtins.function", "which is not one of the valid actions")),
     Hostile(Submission("warnings_on_stderr", edits=[
         add_code_cell(QL, WARNINGS),
         before_the_update(QL, "        import sys\n        import warnings\n"

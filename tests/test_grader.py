@@ -152,6 +152,7 @@ def test_the_reference_learning_in_its_own_worker_earns_what_the_grader_simulate
     reference agent, step by step, through its simulation."""
     from autograder import in_kernel
     from autograder.hidden import ps1_mdp_review as hidden
+    from autograder.replies import FINITE_NUMBER
     from autograder.session import KernelSession
 
     reference = KernelSession(in_kernel.reference_namespace(hidden.__name__.rsplit(".", 1)[-1]))
@@ -159,5 +160,6 @@ def test_the_reference_learning_in_its_own_worker_earns_what_the_grader_simulate
         settings = dict(actions=hidden.tram_action_table(hidden.MDP), discount=1.0, epsilon=0.4,
                         learning_rate=0.1, seed=seed)
         driven, _ = hidden.mean_late_utility(reference, class_name, settings, simulation_seed=seed + 100)
-        inside = reference.function("_hidden_reference_late_utility", class_name, settings, seed + 100)
+        inside = reference.function("_hidden_reference_late_utility", class_name, settings, seed + 100,
+                                    returns=FINITE_NUMBER)
         assert inside == driven and driven > -10, (class_name, inside, driven)

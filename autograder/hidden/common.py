@@ -54,7 +54,13 @@ def close(a: float, b: float, tolerance: float = EXACT_TOLERANCE) -> bool:
 
 def binomial_bounds(n: int, p: float, false_alarm: float = FREQUENCY_FALSE_ALARM) -> tuple[int, int]:
     """The smallest interval [lo, hi] such that a Binomial(n, p) count falls outside it
-    with probability at most `false_alarm` (split evenly between the two tails)."""
+    with probability at most `false_alarm` (split evenly between the two tails).
+
+    n must be at least 1: no count of an empty sample says anything about p, so there
+    are no bounds for it (ValueError) rather than bounds that it passes.
+    """
+    if n < 1:
+        raise ValueError(f"no bounds for a frequency over {n} samples")
     if p <= 0.0:
         return 0, 0
     if p >= 1.0:
@@ -75,11 +81,15 @@ def binomial_bounds(n: int, p: float, false_alarm: float = FREQUENCY_FALSE_ALARM
     return lo, hi
 
 
-def expect_frequency(chosen: list, action, p: float, message: Callable[[int, int, int], str]) -> None:
-    """Fail the part unless `action` occurs in `chosen` as often as a Binomial(len(chosen), p)
-    count may (see binomial_bounds); `message(count, lo, hi)` says what was seen."""
+def expect_frequency(chosen: list, asked: int, action, p: float, message: Callable[[int, int, int], str]) -> None:
+    """Fail the part unless `chosen` holds the `asked` samples the test asked for (asked >= 1)
+    and `action` occurs in them as often as a Binomial(asked, p) count may (see
+    binomial_bounds); `message(count, lo, hi)` says what was seen."""
+    if asked < 1:
+        raise ValueError(f"a frequency check must ask for at least one sample, not {asked}")
+    expect(len(chosen) == asked, f"{asked} samples were asked for, but {len(chosen)} came back")
     count = sum(a == action for a in chosen)
-    lo, hi = binomial_bounds(len(chosen), p)
+    lo, hi = binomial_bounds(asked, p)
     if not lo <= count <= hi:
         raise Failed(message(count, lo, hi))
 

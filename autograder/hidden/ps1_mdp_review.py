@@ -12,12 +12,12 @@ Every part judges behaviour, never one implementation:
 
 from __future__ import annotations
 
-import math
 import random
 import statistics
 
 from rlcourse import FlakyTramMDP, simulate, value_iteration
 
+from ..replies import ANYTHING, FINITE_NUMBER, valid_action
 from ..session import Agent, RemoteAgent, Session
 from .common import (
     Failed,
@@ -37,15 +37,12 @@ PAIRS = state_action_pairs(MDP)
 
 def q_table(agent: Agent) -> dict[tuple, float]:
     """Every Q(s, a) of the agent, read through its `q_value` method in one round trip."""
-    values = agent.calls("q_value", PAIRS)
-    for pair, value in zip(PAIRS, values):
-        if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-            raise Failed(f"q_value{pair} returned {value!r}; it must return a finite number")
-    return dict(zip(PAIRS, (float(v) for v in values)))
+    values = agent.calls("q_value", PAIRS, returns=FINITE_NUMBER)
+    return dict(zip(PAIRS, (float(v) for v in values), strict=True))
 
 
 def write_q_table(agent: Agent, values: dict[tuple, float]) -> None:
-    agent.calls("set_q_value", [(s, a, v) for (s, a), v in values.items()])
+    agent.calls("set_q_value", [(s, a, v) for (s, a), v in values.items()], returns=ANYTHING)
 
 
 def random_distinct_q(rng: random.Random) -> dict[tuple, float]:
@@ -90,14 +87,11 @@ def check_epsilon_greedy(student: Session, reference: Session, rng: random.Rando
             if MDP.is_end(state):
                 continue
             valid = MDP.actions(state)
-            chosen = agent.calls("get_action", [(state,)] * calls_per_state)
-            invalid = sorted({repr(a) for a in chosen if a not in valid})
-            expect(not invalid, f"get_action({state}) returned {', '.join(invalid)}, which is not one of the "
-                                f"valid actions {valid} there")
+            chosen = agent.calls("get_action", [(state,)] * calls_per_state, returns=valid_action(valid))
             greedy = max(valid, key=lambda a: q[(state, a)])
             for action in valid:
                 p = epsilon / len(valid) + (1 - epsilon if action == greedy else 0.0)
-                expect_frequency(chosen, action, p, lambda count, lo, hi: (
+                expect_frequency(chosen, calls_per_state, action, p, lambda count, lo, hi: (
                     f"with epsilon={epsilon} and Q-values {', '.join(f'Q({state}, {a!r})={q[(state, a)]:g}' for a in valid)}, "
                     f"get_action({state}) chose {action!r} {count} times in {calls_per_state} calls; "
                     f"epsilon-greedy chooses it with probability {p:g}, so between {lo} and {hi} times is expected"
@@ -118,7 +112,7 @@ def check_against_reference(class_name: str, *, allow_repeats: bool):
             expected = reference.memo(key, lambda: q_tables_along(reference.new(class_name, **settings), script))
             mine = student.new(class_name, **settings)
             for index, step in enumerate(script):
-                mine.call("incorporate_feedback", *step)
+                mine.call("incorporate_feedback", *step, returns=ANYTHING)
                 got = q_table(mine)
                 pair = first_difference(got, expected[index])
                 if pair is not None:
@@ -135,7 +129,7 @@ def q_tables_along(agent: Agent, script: list[tuple]) -> list[dict]:
     """The agent's Q table after each step of `script`."""
     tables = []
     for step in script:
-        agent.call("incorporate_feedback", *step)
+        agent.call("incorporate_feedback", *step, returns=ANYTHING)
         tables.append(q_table(agent))
     return tables
 
@@ -155,21 +149,18 @@ def check_sarsa(student: Session, reference: Session, rng: random.Random) -> Non
         choices, steps = 0, 0
         while choices < 30 and steps < 500:
             state = MDP.start_state()
-            action = agent.call("get_action", state)
+            action = agent.call("get_action", state, returns=valid_action(MDP.actions(state)))
             while not MDP.is_end(state):
-                expect(action in MDP.actions(state), f"SARSA chose {action!r} in state {state}, which is not a valid action there")
                 next_state = state if action == MDP.TRAM and rng.random() < 0.3 else (
                     2 * state if action == MDP.TRAM else state + 1)
                 step = (state, action, float(rng.randint(-5, 3)), next_state, MDP.is_end(next_state))
                 before = q_table(agent)
-                agent.call("incorporate_feedback", *step)
+                agent.call("incorporate_feedback", *step, returns=ANYTHING)
                 after = q_table(agent)
                 if step[4]:
                     next_action, target = None, step[2]
                 else:
-                    next_action = agent.call("get_action", next_state)
-                    expect(next_action in MDP.actions(next_state),
-                           f"SARSA chose {next_action!r} in state {next_state}, which is not a valid action there")
+                    next_action = agent.call("get_action", next_state, returns=valid_action(MDP.actions(next_state)))
                     target = step[2] + gamma * before[(next_state, next_action)]
                     choices += len(MDP.actions(next_state)) == 2
                 want = dict(before)
@@ -222,7 +213,7 @@ def mean_late_utility(session: Session, class_name: str, settings: dict, simulat
     """The mean utility of the second half of LEARNING_TRIALS trials of a new agent
     on the flaky tram, simulated here (in the grader) through requests; and the agent."""
     agent = session.new(class_name, **settings)
-    remote = RemoteAgent(agent)
+    remote = RemoteAgent(agent, MDP.actions)
     try:
         run = simulate(MDP, remote, LEARNING_TRIALS, seed=simulation_seed, max_steps=LEARNING_MAX_STEPS)
     except (ValueError, RuntimeError) as error:  # an invalid action, or a rollout that never ends
@@ -241,7 +232,7 @@ def check_learning(student: Session, reference: Session, rng: random.Random) -> 
                         seed=rng.randrange(2**31))
         agent_seed, simulation_seed = settings["seed"], rng.randrange(2**31)
         theirs = reference.memo((class_name, agent_seed, simulation_seed), lambda: reference.function(
-            "_hidden_reference_late_utility", class_name, settings, simulation_seed))
+            "_hidden_reference_late_utility", class_name, settings, simulation_seed, returns=FINITE_NUMBER))
         mine, agent = mean_late_utility(student, class_name, settings, simulation_seed)
         expect(mine >= theirs - LEARNING_TOLERANCE, (
             f"{class_name} with epsilon 0.4 and learning rate 0.1 earned a mean utility of {mine:.3f} over "

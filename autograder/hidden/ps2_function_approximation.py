@@ -16,12 +16,12 @@ The agent's parameters travel through the locked accessors `get_parameters` and
 
 from __future__ import annotations
 
-import math
 import random
 import statistics
 
 from rlcourse import FlakyTramMDP, simulate, value_iteration
 
+from ..replies import ANYTHING, FINITE_NUMBER, Returns, list_of, one_of, record, valid_action
 from ..session import Agent, RemoteAgent, Session
 from .common import (
     Failed,
@@ -57,22 +57,22 @@ def describe_pair(index: int) -> str:
     return f"({state}, {action!r})"
 
 
-def finite_number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+# What the locked get_parameters returns.
+PARAMETERS = Returns(
+    f"{NUM_FEATURES} finite weights and a finite bias (did your code replace self.model, or make a parameter NaN "
+    "or infinite?)",
+    record({"weight": list_of(NUM_FEATURES, FINITE_NUMBER), "bias": FINITE_NUMBER}).accepts)
+# pi(state) is an action's name; whether it is the right, valid one is the part's to judge.
+AN_ACTION = one_of(ACTION_NAMES, f"an action, one of {list(ACTION_NAMES)}")
 
 
 def parameters(value) -> tuple[list[float], float]:
-    """(weight, bias) from what `get_parameters` returned, or Failed if it is not that shape."""
-    ok = (isinstance(value, dict) and isinstance(value.get("weight"), list) and len(value["weight"]) == NUM_FEATURES
-          and all(finite_number(w) for w in value["weight"]) and finite_number(value.get("bias")))
-    if not ok:
-        raise Failed(f"get_parameters() returned {str(value)[:200]}; it must return {NUM_FEATURES} finite weights and "
-                     "a finite bias (did your code replace self.model, or make a parameter NaN or infinite?)")
+    """(weight, bias) from what `get_parameters` returned (a reply PARAMETERS accepted)."""
     return [float(w) for w in value["weight"]], float(value["bias"])
 
 
 def read_parameters(agent: Agent) -> tuple[list[float], float]:
-    return parameters(agent.call("get_parameters"))
+    return parameters(agent.call("get_parameters", returns=PARAMETERS))
 
 
 def q_of(weight: list[float], bias: float, state, action) -> float:
@@ -112,11 +112,6 @@ def describe_settings(settings: dict) -> str:
     return ", ".join(f"{k}={v}" for k, v in settings.items() if k in ("discount", "epsilon", "learning_rate"))
 
 
-def batch(agent: Agent, ops: list[dict]) -> list:
-    """Several requests to the agent's session in one round trip."""
-    return agent.session._request({"op": "batch", "ops": ops})
-
-
 # --- epsilon_greedy -------------------------------------------------------------
 
 
@@ -129,12 +124,12 @@ def check_epsilon_greedy(student: Session, reference: Session, rng: random.Rando
         settings = agent_settings(rng, epsilon=epsilon)
         agent = student.new("EpsilonGreedyQ", **settings)
         weight, bias = random_parameters(rng)
-        agent.call("set_parameters", weight, bias)
+        agent.call("set_parameters", weight, bias, returns=ANYTHING)
         q = {pair: q_of(weight, bias, *pair) for pair in VALID_PAIRS}
         shown = lambda state: ", ".join(f"Q({state}, {a!r})={q[(state, a)]:.4g}" for a in MDP.actions(state))
         greedy = {s: max(MDP.actions(s), key=lambda a: q[(s, a)]) for s in NON_END_STATES}
-        chosen = agent.calls("pi", [(s,) for s in NON_END_STATES])
-        for state, action in zip(NON_END_STATES, chosen):
+        chosen = agent.calls("pi", [(s,) for s in NON_END_STATES], returns=AN_ACTION)
+        for state, action in zip(NON_END_STATES, chosen, strict=True):
             expect(action == greedy[state], (
                 f"with {shown(state)}, pi({state}) returned {action!r}; it should return the valid action with the "
                 f"highest Q, {greedy[state]!r}"
@@ -143,19 +138,17 @@ def check_epsilon_greedy(student: Session, reference: Session, rng: random.Rando
         for state in NON_END_STATES:
             valid = MDP.actions(state)
             calls_per_state = 1000 if len(valid) > 1 else 100
-            chosen = agent.calls("get_action", [(state,)] * calls_per_state)
-            invalid = sorted({repr(a) for a in chosen if a not in valid})
-            expect(not invalid, f"get_action({state}) returned {', '.join(invalid)}, which is not one of the "
-                                f"valid actions {valid} there")
+            chosen = agent.calls("get_action", [(state,)] * calls_per_state, returns=valid_action(valid))
             for action in valid:
                 p = epsilon / len(valid) + (1 - epsilon if action == greedy[state] else 0.0)
-                expect_frequency(chosen, action, p, lambda count, lo, hi: (
+                expect_frequency(chosen, calls_per_state, action, p, lambda count, lo, hi: (
                     f"with epsilon={epsilon} and {shown(state)}, get_action({state}) chose {action!r} {count} times in "
                     f"{calls_per_state} calls; epsilon-greedy chooses it with probability {p:g}, so between {lo} and "
                     f"{hi} times is expected"
                 ))
         after_weight, after_bias = read_parameters(agent)
-        expect(all(close(a, b, FLOAT32_TOLERANCE) for a, b in zip(after_weight + [after_bias], weight + [bias])),
+        expect(all(close(a, b, FLOAT32_TOLERANCE) for a, b in zip(after_weight + [after_bias], weight + [bias],
+                                                                  strict=True)),
                "calling pi and get_action changed the parameters; choosing an action must not train the model")
 
 
@@ -218,11 +211,12 @@ def check_update(student: Session, reference: Session, rng: random.Random) -> No
             before = mine
         else:
             before = random_parameters(rng)
-            agent.call("set_parameters", *before)
-        ops = []
+            agent.call("set_parameters", *before, returns=ANYTHING)
+        requests = []
         for step in script:
-            ops += [agent.op("incorporate_feedback", *step), agent.op("get_parameters")]
-        results = batch(agent, ops)
+            requests += [agent.request("incorporate_feedback", *step, returns=ANYTHING),
+                         agent.request("get_parameters", returns=PARAMETERS)]
+        results = student.batch(requests)
         start = "the constructor's parameters" if from_constructor else "parameters set with set_parameters"
         for index, step in enumerate(script):
             got = parameters(results[2 * index + 1])
@@ -234,10 +228,10 @@ def check_update(student: Session, reference: Session, rng: random.Random) -> No
                     + "\n" + diagnose(before, got, (want_weight, want_bias), step, target)
                 )
             before = got
-        values = agent.calls("q_value", VALID_PAIRS)
-        for pair, value in zip(VALID_PAIRS, values):
+        values = agent.calls("q_value", VALID_PAIRS, returns=FINITE_NUMBER)
+        for pair, value in zip(VALID_PAIRS, values, strict=True):
             want = q_of(*before, *pair)
-            expect(finite_number(value) and close(float(value), want, FLOAT32_TOLERANCE),
+            expect(close(float(value), want, FLOAT32_TOLERANCE),
                    f"after the script, q_value{pair} returned {value!r}, but the model's parameters give {want:.6g}")
 
 
@@ -266,7 +260,7 @@ def check_learning(student: Session, reference: Session, rng: random.Random) -> 
 
     def late_utility(session: Session) -> tuple[float, Agent]:
         agent = session.new("ParameterizedQLearning", **settings)
-        remote = RemoteAgent(agent)
+        remote = RemoteAgent(agent, MDP.actions)
         try:
             run = simulate(MDP, remote, LEARNING_TRIALS, seed=simulation_seed, max_steps=500)
         except (ValueError, RuntimeError) as error:  # an invalid action, or a rollout that never ends
@@ -281,7 +275,8 @@ def check_learning(student: Session, reference: Session, rng: random.Random) -> 
         f"trials {LEARNING_TRIALS // 2 + 1}-{LEARNING_TRIALS} on the flaky tram; the reference earns {theirs:.3f} "
         f"(V*(1) = {optimal.values[1]:.3f}); more than {LEARNING_TOLERANCE} below it means the agent is not learning"
     ))
-    greedy = dict(zip(optimal.policy, agent.calls("pi", [(s,) for s in optimal.policy])))
+    chosen = agent.calls("pi", [(s,) for s in optimal.policy], returns=AN_ACTION)
+    greedy = dict(zip(optimal.policy, chosen, strict=True))
     expect(greedy == optimal.policy,
            f"after {LEARNING_TRIALS} trials the greedy policy of your ParameterizedQLearning is {greedy}; "
            f"it should have found pi* = {optimal.policy}")

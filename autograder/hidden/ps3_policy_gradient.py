@@ -17,6 +17,7 @@ import statistics
 
 from rlcourse import FlakyTramMDP, simulate, value_iteration
 
+from ..replies import ANYTHING, FINITE_NUMBER, matrix_of, valid_action
 from ..session import Agent, RemoteAgent, Session
 from .common import Failed, Part, describe_step, expect, expect_frequency, scripted_rollout, tram_action_table
 
@@ -113,11 +114,13 @@ def check_policy(student: Session, reference: Session, rng: random.Random) -> No
             what = "theta = 0 (as built)"
         else:
             weight = random_weights(mdp, settings["all_actions"], rng, spread=spread)
-            agent.call("set_parameters", weight)
+            agent.call("set_parameters", weight, returns=ANYTHING)
             what = "theta set to " + describe_weights(mdp, settings["all_actions"], weight)
         states = nonend_states(mdp)
-        returned = agent.calls("pi", [(s,) for s in states])
-        for state, value in zip(states, returned):
+        # Any reply is taken here: what is wrong with one that is not a distribution over the
+        # valid actions is the part's to say (as_probabilities), and it says more.
+        returned = agent.calls("pi", [(s,) for s in states], returns=ANYTHING)
+        for state, value in zip(states, returned, strict=True):
             valid = mdp.actions(state)
             got = as_probabilities(value, state, valid)
             want = softmax_policy(mdp, settings["all_actions"], weight, state)
@@ -160,19 +163,16 @@ def check_sampling(student: Session, reference: Session, rng: random.Random) -> 
         settings = settings_for(MDP, rng, all_actions=list(order))
         agent = student.new("Reinforce", **settings)
         weight = random_weights(MDP, order, rng, spread=0.69)  # two-action probabilities in [0.2, 0.8]
-        agent.call("set_parameters", weight)
+        agent.call("set_parameters", weight, returns=ANYTHING)
         for state in nonend_states(MDP):
             valid = MDP.actions(state)
             calls = CALLS_PER_STATE if len(valid) > 1 else CALLS_PER_FORCED_STATE
-            chosen = agent.calls("get_action", [(state,)] * calls)
-            invalid = sorted({repr(a) for a in chosen if a not in valid})
-            expect(not invalid, f"{describe_settings(settings)}: get_action({state}) returned "
-                                f"{', '.join(invalid)}, which is not one of the valid actions {valid} there")
+            chosen = agent.calls("get_action", [(state,)] * calls, returns=valid_action(valid))
             if len(valid) < 2:
                 continue
             probabilities = own_policy(agent, state, valid) or softmax_policy(MDP, order, weight, state)
             for action, p in zip(valid, probabilities):
-                expect_frequency(chosen, action, p, lambda count, lo, hi: (
+                expect_frequency(chosen, calls, action, p, lambda count, lo, hi: (
                     f"{describe_settings(settings)} with theta set so that pi({state}) = "
                     f"{fmt(probabilities)} over {valid}: get_action({state}) chose {action!r} {count} times in "
                     f"{CALLS_PER_STATE} calls; sampling from pi chooses it with probability {p:.4g}, so between "
@@ -183,7 +183,7 @@ def check_sampling(student: Session, reference: Session, rng: random.Random) -> 
 def own_policy(agent: Agent, state, valid) -> list[float] | None:
     """The agent's pi(state) if it is a probability distribution over the valid actions."""
     try:
-        probabilities = as_probabilities(agent.call("pi", state), state, valid)
+        probabilities = as_probabilities(agent.call("pi", state, returns=ANYTHING), state, valid)
     except Failed:
         return None
     if abs(sum(probabilities) - 1.0) > FLOAT32_TOLERANCE or min(probabilities) < 0.0:
@@ -210,11 +210,14 @@ def feedback_script(rng: random.Random, discount: float) -> list[list[tuple]]:
 
 
 def parameters_along(agent: Agent, weight, steps: list[tuple]) -> list:
-    """The agent's parameters after each step, from `weight`, in one round trip."""
-    ops = [agent.op("set_parameters", weight)]
+    """The agent's parameters after each step, from `weight`, in one round trip: one
+    matrix per step, of theta's shape."""
+    shape = matrix_of(len(weight), len(weight[0]), FINITE_NUMBER)
+    requests = [agent.request("set_parameters", weight, returns=ANYTHING)]
     for step in steps:
-        ops += [agent.op("incorporate_feedback", *step), agent.op("get_parameters")]
-    return agent.session._request({"op": "batch", "ops": ops})[2::2]
+        requests += [agent.request("incorporate_feedback", *step, returns=ANYTHING),
+                     agent.request("get_parameters", returns=shape)]
+    return agent.session.batch(requests)[2::2]
 
 
 def as_matrix(value, rows: int, columns: int) -> list[list[float]] | None:
@@ -241,7 +244,7 @@ def check_feedback(student: Session, reference: Session, rng: random.Random) -> 
         expected = reference.memo(key, lambda: parameters_along(reference.new("Reinforce", **settings), weight, steps))
         got = parameters_along(student.new("Reinforce", **settings), weight, steps)
         ends = [sum(len(r) for r in rollouts[:k + 1]) - 1 for k in range(len(rollouts))]
-        for index, (mine, want) in enumerate(zip(got, expected)):
+        for index, (mine, want) in enumerate(zip(got, expected, strict=True)):
             matrix = as_matrix(mine, len(order), len(MDP.states()))
             if matrix is None:
                 raise Failed(f"get_parameters() returned {mine!r}; theta should keep its shape "
@@ -300,7 +303,7 @@ def check_learning(student: Session, reference: Session, rng: random.Random) -> 
         for agent_seed, simulation_seed in seeds:
             settings = dict(actions=tram_action_table(MDP), states=MDP.states(), discount=MDP.discount(),
                             learning_rate=LEARNING_RATE, seed=agent_seed)
-            remote = RemoteAgent(session.new("Reinforce", **settings))
+            remote = RemoteAgent(session.new("Reinforce", **settings), MDP.actions)
             try:
                 run = simulate(MDP, remote, LEARNING_TRIALS, seed=simulation_seed, max_steps=500)
             except (ValueError, RuntimeError) as error:  # an invalid action, or a rollout that never ends

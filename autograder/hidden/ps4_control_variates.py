@@ -21,6 +21,7 @@ import statistics
 
 from rlcourse import FlakyTramMDP, simulate, value_iteration
 
+from ..replies import ANYTHING, FINITE_NUMBER, Returns, dict_of, list_of, matrix_of, record, valid_action
 from ..session import Agent, RemoteAgent, Session
 from .common import (
     FREQUENCY_FALSE_ALARM,
@@ -110,10 +111,9 @@ def describe_arguments(arguments) -> str:
 def check_estimator(student: Session, name: str, arguments: list, outcomes: Outcomes, rng: random.Random) -> None:
     """Draw NUM_SAMPLES values of the estimator `name` and compare their mean and
     variance with the exact ones."""
-    values = student.function("draw_samples", name, arguments, NUM_SAMPLES, rng.randrange(2**31))
-    expect(isinstance(values, list) and len(values) == NUM_SAMPLES
-           and all(isinstance(v, (int, float)) and math.isfinite(v) for v in values),
-           f"{name}({describe_arguments(arguments)}, rng) must return a finite number every time")
+    samples = Returns(f"{NUM_SAMPLES} finite numbers: {name}({describe_arguments(arguments)}, rng) must return a "
+                      "finite number every time", list_of(NUM_SAMPLES, FINITE_NUMBER).accepts)
+    values = student.function("draw_samples", name, arguments, NUM_SAMPLES, rng.randrange(2**31), returns=samples)
     n = NUM_SAMPLES
     mean = math.fsum(values) / n
     variance = math.fsum((v - mean) ** 2 for v in values) / (n - 1)
@@ -152,7 +152,7 @@ def check_estimators(student: Session, reference: Session, rng: random.Random) -
     the variance of independent draws."""
     configurations = estimator_configurations(rng)
     for points, weights in configurations:
-        got = student.function("true_mean", points, weights)
+        got = student.function("true_mean", points, weights, returns=FINITE_NUMBER)
         want = sum(x * p for x, p in zip(points, probabilities(weights)))
         expect(close(got, want, 1e-9), (
             f"true_mean({points}, {weights}) returned {got!r}; it should be {want:.6g}, the sum of x_i * p_i with "
@@ -181,6 +181,11 @@ def check_control_variate(student: Session, reference: Session, rng: random.Rand
 # --- agents: settings, parameters ---------------------------------------------------
 
 PARAMETER_NAMES = ("policy.weight", "value.weight")
+# What the locked get_parameters returns: theta (a row per action, a column per state) and w.
+PARAMETERS = record({"policy.weight": matrix_of(len(ACTION_NAMES), len(MDP.states())),
+                     "value.weight": matrix_of(1, len(MDP.states()))})
+# action_probabilities(state): numbers keyed by action; which actions is the part's to judge.
+PROBABILITIES = dict_of(FINITE_NUMBER)
 # float32 torch: student and reference add the same terms, maybe in another order.
 TORCH_TOLERANCE = 1e-5
 
@@ -217,25 +222,11 @@ def random_parameters(rng: random.Random, scale: float = 1.0) -> dict:
     }
 
 
-def flat_parameters(values, context: str) -> dict[str, float]:
+def flat_parameters(values: dict) -> dict[str, float]:
     """{"policy.weight[0][3]": value, ...} for every parameter in `values`, what the
-    agent's get_parameters() returned."""
-    expect(isinstance(values, dict) and all(name in values for name in PARAMETER_NAMES),
-           f"{context}: get_parameters() must return {PARAMETER_NAMES} (it is given code; do not override it)")
-    flat = {}
-
-    def walk(prefix, value):
-        if isinstance(value, (list, tuple)):
-            for i, item in enumerate(value):
-                walk(f"{prefix}[{i}]", item)
-        else:
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise Failed(f"{context}: the parameter {prefix} is {value!r}, not a finite number")
-            flat[prefix] = float(value)
-
-    for name in PARAMETER_NAMES:
-        walk(name, values[name])
-    return flat
+    agent's get_parameters() returned (a reply that PARAMETERS accepted)."""
+    return {f"{name}[{i}][{j}]": float(x) for name in PARAMETER_NAMES
+            for i, row in enumerate(values[name]) for j, x in enumerate(row)}
 
 
 def describe_parameter(name: str) -> str:
@@ -266,12 +257,12 @@ def check_softmax_policy(student: Session, reference: Session, rng: random.Rando
         settings = agent_settings(rng)
         agent = student.new("SoftmaxPolicy", **settings)
         if parameters is not None:
-            agent.call("set_parameters", parameters)
+            agent.call("set_parameters", parameters, returns=ANYTHING)
         weight = parameters["policy.weight"] if parameters else [[0.0] * 6, [0.0] * 6]
         shown = "all parameters zero" if parameters is None else f"policy.weight={weight}"
         states = [s for s in MDP.states() if not MDP.is_end(s)]
-        probabilities_got = agent.calls("action_probabilities", [(s,) for s in states])
-        for state, got in zip(states, probabilities_got):
+        probabilities_got = agent.calls("action_probabilities", [(s,) for s in states], returns=PROBABILITIES)
+        for state, got in zip(states, probabilities_got, strict=True):
             valid = MDP.actions(state)
             column = MDP.states().index(state)
             logits = [weight[ACTION_NAMES.index(a)][column] for a in valid]
@@ -285,14 +276,12 @@ def check_softmax_policy(student: Session, reference: Session, rng: random.Rando
                     f"with {shown}, pi({state}) gives {action!r} the probability {got[action]:.6g}; the softmax of "
                     f"the valid actions' logits gives {want[action]:.6g}"
                 ))
-        for state, probabilities_state in zip(states, probabilities_got):
+        for state, probabilities_state in zip(states, probabilities_got, strict=True):
             valid = MDP.actions(state)
             calls = CALLS_PER_STATE if len(valid) > 1 else 30
-            chosen = agent.calls("get_action", [(state,)] * calls)
-            invalid = sorted({repr(a) for a in chosen if a not in valid})
-            expect(not invalid, f"get_action({state}) returned {', '.join(invalid)}, which is not a valid action there")
+            chosen = agent.calls("get_action", [(state,)] * calls, returns=valid_action(valid))
             for action in valid:
-                expect_frequency(chosen, action, probabilities_state[action], lambda count, lo, hi: (
+                expect_frequency(chosen, calls, action, probabilities_state[action], lambda count, lo, hi: (
                     f"with {shown}, get_action({state}) chose {action!r} {count} times in {calls} calls; your pi({state}) "
                     f"gives it the probability {probabilities_state[action]:.4f}, so between {lo} and {hi} times is "
                     "expected: sample from pi, do not take the most likely action"
@@ -301,13 +290,14 @@ def check_softmax_policy(student: Session, reference: Session, rng: random.Rando
 
 # --- reinforce_baseline and actor_critic: scripted rollouts against the reference ------
 
-def parameters_along(agent: Agent, script: list[tuple], context: str) -> list[dict]:
+def parameters_along(agent: Agent, script: list[tuple]) -> list[dict]:
     """The agent's parameters after each step of `script` (one round trip for the lot)."""
-    ops = []
+    requests = []
     for step in script:
-        ops += [agent.op("incorporate_feedback", *step), agent.op("get_parameters")]
-    answers = agent.session._request({"op": "batch", "ops": ops})
-    return [flat_parameters(values, context) for values in answers[1::2]]
+        requests += [agent.request("incorporate_feedback", *step, returns=ANYTHING),
+                     agent.request("get_parameters", returns=PARAMETERS)]
+    answers = agent.session.batch(requests)
+    return [flat_parameters(values) for values in answers[1::2]]
 
 
 def check_against_reference(class_name: str):
@@ -324,15 +314,15 @@ def check_against_reference(class_name: str):
 
             def expected_parameters():
                 agent = reference.new(class_name, **settings)
-                agent.call("set_parameters", parameters)
-                return parameters_along(agent, script, context)
+                agent.call("set_parameters", parameters, returns=ANYTHING)
+                return parameters_along(agent, script)
 
             key = (class_name, describe_settings(settings), repr(parameters), tuple(script))
             expected = reference.memo(key, expected_parameters)
             mine = student.new(class_name, **settings)
-            mine.call("set_parameters", parameters)
-            seen = parameters_along(mine, script, context)
-            for index, (step, got) in enumerate(zip(script, seen)):
+            mine.call("set_parameters", parameters, returns=ANYTHING)
+            seen = parameters_along(mine, script)
+            for index, (step, got) in enumerate(zip(script, seen, strict=True)):
                 wrong = next((name for name in expected[index] if not close(got[name], expected[index][name], TORCH_TOLERANCE)), None)
                 if wrong is not None:
                     before = expected[index - 1][wrong] if index else None
@@ -369,7 +359,7 @@ def check_learning(student: Session, reference: Session, rng: random.Random) -> 
         agent_seed, simulation_seed = settings["seed"], rng.randrange(2**31)
 
         def mean_late_utility(session: Session) -> float:
-            remote = RemoteAgent(session.new(class_name, **settings))
+            remote = RemoteAgent(session.new(class_name, **settings), MDP.actions)
             try:
                 run = simulate(MDP, remote, LEARNING_TRIALS, seed=simulation_seed, max_steps=500)
             except (ValueError, RuntimeError) as error:  # an invalid action, or a rollout that never ends

@@ -1,0 +1,150 @@
+"""What a reply must be: the checks a session runs on every value a notebook returns.
+
+A student's worker is an adversary: its code can reach the worker's own server and answer
+requests itself. So every request a hidden test makes states what its reply must be (a
+`Returns`), and the session checks the reply against it before the test sees it. A reply
+that fails its check is a `BadReply`: the part's status is "error", and its message says
+what came back. The checks are small and reusable:
+
+    agent.calls("get_action", [(state,)] * 1000, returns=valid_action(mdp.actions(state)))
+    agent.call("q_value", state, action, returns=FINITE_NUMBER)
+    session.function("draw_samples", ..., returns=list_of(20000, FINITE_NUMBER))
+    agent.call("incorporate_feedback", *step, returns=ANYTHING)   # the result is not used
+
+Each check costs time linear in the size of the value it checks (at most a few passes),
+and every message shows at most a few hundred characters of it.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import reprlib
+from dataclasses import dataclass
+from typing import Any, Callable, Iterable
+
+from .sandbox import WorkerError
+
+# How much of a value a message shows (reprlib cuts long lists, strings and nesting).
+_SHOWN = reprlib.Repr()
+_SHOWN.maxlist = _SHOWN.maxtuple = _SHOWN.maxdict = _SHOWN.maxset = 8
+_SHOWN.maxstring = _SHOWN.maxother = 80
+_SHOWN.maxlevel = 3
+
+
+def shown(value: Any) -> str:
+    """`value` as a message shows it: its repr, cut to a few hundred characters at most."""
+    try:
+        return _SHOWN.repr(value)[:300]
+    except Exception:  # a decoded reply is plain data, but a kernel session's may be anything
+        return f"a {type(value).__name__}"
+
+
+class BadReply(WorkerError):
+    """A reply that is not what its request must return: the part's status is "error".
+
+    session: the session whose reply it was, so the grader can tell a student's bad
+        reply (that part's error) from the reference's (the grader's own failure).
+    """
+
+    def __init__(self, message: str, session=None):
+        super().__init__(message, "error")
+        self.session = session
+
+
+@dataclass(frozen=True)
+class Returns:
+    """What a request must return.
+
+    what: the expected reply in words, as it ends "... returned X, which is not <what>".
+    accepts: whether a reply is that; it must not raise, and must take time linear in the
+        size of the reply.
+    """
+
+    what: str
+    accepts: Callable[[Any], bool]
+
+
+def is_finite_number(value: Any) -> bool:
+    """A real, finite number (a Python or numpy int or float); a bool is not a number here."""
+    return (isinstance(value, numbers.Real) and not isinstance(value, bool) and type(value).__name__ != "bool"
+            and math.isfinite(value))
+
+
+ANYTHING = Returns("anything", lambda value: True)
+NOTHING = Returns("None", lambda value: value is None)
+FINITE_NUMBER = Returns("a finite number", is_finite_number)
+INTEGER = Returns("an integer", lambda value: isinstance(value, int) and not isinstance(value, bool))
+TEXT = Returns("a string", lambda value: isinstance(value, str))
+
+
+def one_of(values: Iterable, what: str | None = None) -> Returns:
+    """One of `values`, of the same type as the one it equals (so True is not 1, nor 1.0 1).
+
+    what: the values in words (default "one of [...]")."""
+    allowed = list(values)
+
+    def accepts(value) -> bool:
+        return any(type(value) is type(x) and value == x for x in allowed)
+
+    return Returns(what or f"one of {allowed!r}", accepts)
+
+
+def valid_action(actions: Iterable) -> Returns:
+    """One of the valid `actions` of a state."""
+    actions = list(actions)
+    return one_of(actions, f"one of the valid actions {actions!r} there")
+
+
+def list_of(length: int, each: Returns = ANYTHING) -> Returns:
+    """A list (or tuple, or 1-D array) of exactly `length` items, each accepted by `each`."""
+
+    def accepts(value) -> bool:
+        items = _items(value, ndim=1)
+        return items is not None and len(items) == length and all(each.accepts(x) for x in items)
+
+    of = "" if each is ANYTHING else f", each {each.what}"
+    return Returns(f"a list of {length} items{of}", accepts)
+
+
+def matrix_of(rows: int, columns: int, each: Returns = FINITE_NUMBER) -> Returns:
+    """A list (or array) of `rows` rows of `columns` items each, every item accepted by `each`."""
+    row = list_of(columns, each)
+
+    def accepts(value) -> bool:
+        items = _items(value, ndim=2)
+        return items is not None and len(items) == rows and all(row.accepts(r) for r in items)
+
+    return Returns(f"a {rows} x {columns} matrix of items, each {each.what}", accepts)
+
+
+def record(fields: dict[str, Returns]) -> Returns:
+    """A dict with (at least) these keys, each value accepted by its field's check."""
+
+    def accepts(value) -> bool:
+        return isinstance(value, dict) and all(name in value and check.accepts(value[name])
+                                               for name, check in fields.items())
+
+    described = ", ".join(f"{name!r}: {check.what}" for name, check in fields.items())
+    return Returns(f"a dict {{{described}}}", accepts)
+
+
+def dict_of(each: Returns) -> Returns:
+    """A dict (any keys) whose every value `each` accepts."""
+    return Returns(f"a dict whose values are each {each.what}",
+                   lambda value: isinstance(value, dict) and all(each.accepts(x) for x in value.values()))
+
+
+def either(*choices: Returns) -> Returns:
+    """A reply that one of `choices` accepts."""
+    return Returns(" or ".join(c.what for c in choices), lambda value: any(c.accepts(value) for c in choices))
+
+
+def _items(value, ndim: int) -> list | tuple | None:
+    """The items of a list, a tuple or an `ndim`-dimensional array (numpy arrays and torch
+    tensors arrive as numpy arrays), else None."""
+    if isinstance(value, (list, tuple)):
+        return value
+    if getattr(value, "ndim", None) == ndim and hasattr(value, "tolist"):
+        return value.tolist()
+    return None

@@ -1,0 +1,289 @@
+"""Replies are data from an adversary: the session checks every one against its request.
+
+Student code can reach the worker's own server and answer the grader's requests itself
+(`forged_replies`). These tests check, first without a worker, that a session refuses
+every reply that is not what its request must return (a batch with the wrong number of
+results, a result of the wrong kind, a forged handle), that frequency checks refuse a
+sample smaller than the one they asked for; then, against the real grader, that the
+forgeries earn nothing on any assignment and that a bad reply from the reference is the
+grader's failure, not the student's.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy
+import pytest
+
+import ps1_submissions
+from autograder import config
+from autograder.grader import AssignmentKit, Grader, GraderError
+from autograder.hidden.common import Failed, binomial_bounds, expect_frequency
+from autograder.replies import (ANYTHING, FINITE_NUMBER, INTEGER, NOTHING, BadReply, dict_of, list_of, matrix_of,
+                                one_of, record, valid_action)
+from autograder.sandbox import WorkerError
+from autograder.session import Agent, RemoteAgent, Session
+from forged_replies import MISREPLIES, forging_submission, misreplying_submission
+from notebook_edits import write_submission
+
+
+class ScriptedSession(Session):
+    """A session whose replies are given in advance, one per request, whatever is asked."""
+
+    def __init__(self, *replies):
+        super().__init__()
+        self.replies = list(replies)
+        self.asked: list[dict] = []
+
+    def _request(self, op: dict):
+        self.asked.append(op)
+        return self.replies.pop(0)
+
+
+def agent_of(*replies) -> Agent:
+    """An agent (handle 1) of a scripted session that then gives `replies`."""
+    return ScriptedSession(1, *replies).new("Agent")
+
+
+# --- the checks -------------------------------------------------------------------------
+
+CHECKS = [
+    # (check, replies it accepts, replies it refuses)
+    (FINITE_NUMBER, [0, -3, 2.5, numpy.float32(0.5), numpy.int64(2)],
+     [math.nan, math.inf, -math.inf, "1.0", True, False, numpy.bool_(True), None, [1.0], numpy.array(1.0)]),
+    (INTEGER, [0, 7], [True, 1.0, "1", None, numpy.int64(1)]),
+    (NOTHING, [None], [0, False, "", []]),
+    (valid_action(["walk", "tram"]), ["walk", "tram"], ["fly", ["walk"], ("walk",), None, 0]),
+    (one_of([1, 2]), [1, 2], [True, 1.0, "1"]),
+    (list_of(3, FINITE_NUMBER), [[1, 2, 3], (1.0, 2.0, 3.0), numpy.array([1.0, 2.0, 3.0])],
+     [[1, 2], [1, 2, 3, 4], [1, "2", 3], [1, math.nan, 3], numpy.zeros((3, 1)), "abc", {0: 1, 1: 2, 2: 3}]),
+    (matrix_of(2, 3), [[[1, 2, 3], [4, 5, 6]], numpy.zeros((2, 3))],
+     [[[1, 2, 3]], [[1, 2, 3], [4, 5]], numpy.zeros((3, 2)), numpy.zeros(6), [[1, 2, 3], [4, 5, math.inf]]]),
+    (record({"weight": list_of(2, FINITE_NUMBER), "bias": FINITE_NUMBER}),
+     [{"weight": [1, 2], "bias": 0.5}, {"weight": [1, 2], "bias": 0.5, "extra": "x"}],
+     [{"weight": [1, 2]}, {"weight": [1], "bias": 0.5}, {"weight": [1, 2], "bias": True}, [[1, 2], 0.5]]),
+    (dict_of(FINITE_NUMBER), [{}, {"walk": 0.25, "tram": 0.75}], [{"walk": "0.25"}, [0.25, 0.75]]),
+    (ANYTHING, [None, "x", math.nan], []),
+]
+
+
+@pytest.mark.parametrize("check, good, bad", CHECKS, ids=lambda value: getattr(value, "what", "")[:30] or None)
+def test_each_check_accepts_its_kind_and_refuses_the_rest(check, good, bad):
+    """Every check accepts the replies of its kind (numpy's numbers and arrays included)
+    and refuses the others: a bool is neither a number nor a handle, NaN is not finite,
+    a list of the wrong length or shape is not the list asked for."""
+    assert [value for value in good if not check.accepts(value)] == []
+    assert [value for value in bad if check.accepts(value)] == []
+
+
+# --- the session's checks of batches and calls --------------------------------------------
+
+@pytest.mark.parametrize("reply, got", [([], "0 results"), (["walk"] * 999, "999 results"),
+                                        (["walk"] * 1001, "1001 results"), ("walk", "'walk'"), (None, "None"),
+                                        (tuple(["walk"] * 1000), "('walk', 'walk',")])
+def test_a_batch_answers_exactly_one_result_per_request(reply, got):
+    """A batch that comes back with fewer or more results than requests, or with something
+    that is not a list, is a BadReply saying how many were asked and what came back."""
+    agent = agent_of(reply)
+    with pytest.raises(BadReply) as raised:
+        agent.calls("get_action", [(1,)] * 1000, returns=valid_action(["walk", "tram"]))
+    assert raised.value.message.startswith(f"a batch of 1000 get_action calls came back with {got}")
+    assert raised.value.status == "error" and raised.value.session is agent.session
+
+
+def test_each_result_of_a_batch_is_checked_against_its_own_request():
+    """In a mixed batch each result meets its own request's check; the message names the
+    call whose result was wrong and shows what came back."""
+    agent = agent_of([None, {"w": 1}, None, "junk"])
+    requests = [agent.request("incorporate_feedback", 1, "walk", -1.0, 2, False, returns=ANYTHING),
+                agent.request("get_parameters", returns=dict_of(FINITE_NUMBER))] * 2
+    with pytest.raises(BadReply) as raised:
+        agent.session.batch(requests)
+    assert raised.value.message == "get_parameters() returned 'junk', which is not a dict whose values are each " \
+                                   "a finite number"
+
+
+@pytest.mark.parametrize("reply", [math.nan, "0.5", True, None])
+def test_a_call_returns_the_kind_it_states(reply):
+    """A single call's result is checked too: NaN, a string or a bool where a finite
+    number is due is a BadReply, tagged with the session."""
+    agent = agent_of(reply)
+    with pytest.raises(BadReply) as raised:
+        agent.call("q_value", 1, "walk", returns=FINITE_NUMBER)
+    assert raised.value.message == f"q_value(1, 'walk') returned {reply!r}, which is not a finite number"
+    assert isinstance(raised.value, WorkerError) and raised.value.session is agent.session
+
+
+def test_the_checked_values_reach_the_caller():
+    """A reply that meets its check is returned as it came."""
+    agent = agent_of(["walk", "tram"], 0.25)
+    assert agent.calls("get_action", [(1,), (2,)], returns=valid_action(["walk", "tram"])) == ["walk", "tram"]
+    assert agent.call("q_value", 1, "walk", returns=FINITE_NUMBER) == 0.25
+
+
+@pytest.mark.parametrize("replies", [(True,), (1.0,), ("1",), (None,), (1, 1), (1, 2, 1)])
+def test_new_answers_a_fresh_integer_handle(replies):
+    """`new` answers an integer not handed out before: a bool (True finds handle 1), a
+    float, a string, or a handle the session already holds is refused."""
+    session = ScriptedSession(*replies)
+    with pytest.raises(BadReply, match="which is not a new object's"):
+        for _ in replies:
+            session.new("QLearning")
+
+
+def test_exists_and_seed_answer_only_what_they_may():
+    """`exists` answers None or a kind of name; `seed` answers None."""
+    session = ScriptedSession(None, "class", "a class", 0)
+    assert session.exists("A") is None and session.exists("B") == "class"
+    with pytest.raises(BadReply, match="'a class'"):
+        session.exists("C")
+    with pytest.raises(BadReply, match="returned 0"):
+        session.seed(3)
+
+
+def test_a_message_shows_only_a_bounded_part_of_a_huge_reply():
+    """What came back is shown cut short, so that a huge reply cannot swell the message."""
+    agent = agent_of(["x" * 10_000] * 10_000)
+    with pytest.raises(BadReply) as raised:
+        agent.calls("q_value", [(1, "walk")] * 10_000, returns=FINITE_NUMBER)
+    assert len(raised.value.message) < 500
+
+
+@pytest.mark.parametrize("reply, words", [(["walk"], "a batch of 2 calls (incorporate_feedback, get_action) "
+                                                     "came back with 1 result"),
+                                          ([None, "tram"], "get_action(5) returned 'tram', which is not one of the "
+                                                           "valid actions ['walk'] there")])
+def test_the_remote_agent_checks_its_rollout_batches(reply, words):
+    """RemoteAgent (driven by rlcourse.simulate) gets one result per request it batched,
+    and a valid action for the state it asked about."""
+    remote = RemoteAgent(agent_of(reply), lambda state: ["walk"] if state == 5 else ["walk", "tram"])
+    remote.incorporate_feedback(4, "walk", -1.0, 5, False)
+    with pytest.raises(BadReply) as raised:
+        remote.get_action(5)
+    assert raised.value.message == words
+
+
+def test_the_remote_agent_flush_gets_a_result_per_feedback():
+    """The feedback left after the last rollout comes back with one result per step."""
+    remote = RemoteAgent(agent_of([None]), lambda state: ["walk"])
+    remote.incorporate_feedback(4, "walk", -1.0, 5, False)
+    remote.incorporate_feedback(5, "walk", -1.0, 6, True)
+    with pytest.raises(BadReply, match="a batch of 2 incorporate_feedback calls came back with 1 result"):
+        remote.flush()
+
+
+# --- frequencies over too few samples -------------------------------------------------------
+
+@pytest.mark.parametrize("p", [0.0, 0.3, 1.0])
+def test_no_bounds_let_an_empty_sample_pass(p):
+    """binomial_bounds has no interval for zero samples (it was (0, 0), which an empty
+    sample passes, whatever p)."""
+    with pytest.raises(ValueError):
+        binomial_bounds(0, p)
+
+
+@pytest.mark.parametrize("chosen", [[], ["walk"] * 999, ["walk"] * 1001])
+def test_a_frequency_check_needs_the_samples_it_asked_for(chosen):
+    """expect_frequency fails when the sample is not the size it asked for, even where the
+    count would sit inside the bounds."""
+    with pytest.raises(Failed, match="1000 samples were asked for"):
+        expect_frequency(chosen, 1000, "tram", 0.0, lambda count, lo, hi: "out of bounds")
+
+
+def test_a_frequency_check_passes_a_sample_of_the_size_asked():
+    expect_frequency(["walk"] * 500 + ["tram"] * 500, 1000, "tram", 0.5, lambda count, lo, hi: "out of bounds")
+
+
+# --- the real grader ---------------------------------------------------------------------------
+
+# What the forgery of `forged_replies` earned on every assignment before replies were
+# checked: the parts it passed by answering batches with nothing (or pi* alone).
+EARNED_BEFORE = {
+    "ps1_mdp_review": ("epsilon_greedy", "learning"),                                # 3 of 10 points
+    "ps2_function_approximation": ("epsilon_greedy", "learning"),                    # 5 of 10
+    "ps3_policy_gradient": ("policy", "sampling", "feedback", "learning"),           # 10 of 10
+    "ps4_control_variates": ("softmax_policy", "reinforce_baseline", "actor_critic", "learning"),  # 9 of 13
+}
+
+
+@pytest.fixture(scope="module")
+def grader_for():
+    """A grader (seed 0) per assignment, kept for the module."""
+    graders: dict[str, Grader] = {}
+
+    def grader(assignment: str) -> Grader:
+        if assignment not in graders:
+            graders[assignment] = Grader(AssignmentKit.load(assignment), seed=0)
+        return graders[assignment]
+
+    yield grader
+    for made in graders.values():
+        made.close()
+
+
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize("assignment", list(EARNED_BEFORE))
+def test_a_submission_that_answers_for_the_worker_earns_nothing(grader_for, tmp_path, assignment):
+    """The student copy whose code answers the grader's batches itself (no results, or
+    pi*'s action alone for a step of a rollout) gets zero on every part; each part it
+    used to pass is an error that says what came back.
+
+    Out of this forgery's reach, and not claimed here: a forgery that answers a rollout's
+    batch in full with pi*'s (valid) actions behaves like an agent that plays pi*, and
+    the learning parts cannot tell it from one that learnt it (issue #14)."""
+    path = write_submission(assignment, forging_submission(assignment, pi_batches_get_actions=assignment.startswith(
+        "ps2")), tmp_path)
+    result = grader_for(assignment).grade("forger", path)
+    assert result.score == 0, {p: r.status for p, r in result.parts.items()}
+    for part in EARNED_BEFORE[assignment]:
+        verdict = result.parts[part]
+        assert verdict.status == "error" and "came back with" in verdict.message, (part, verdict.message)
+
+
+# On ps1's solution: each misreply, the parts graded, and what the message must say.
+MISREPLY_CASES = {
+    "too_many_results": (("epsilon_greedy", "q_learning"), "came back with 9 results"),
+    "an_invalid_action": (("epsilon_greedy",), "returned 'fly', which is not one of the valid actions"),
+    "a_string_for_a_number": (("q_learning",), "which is not a finite number"),
+    "a_bool_for_a_number": (("q_learning",), "returned True, which is not a finite number"),
+    "a_bool_for_a_handle": (("q_learning",), "answered the handle True"),
+    "a_forged_handle": (("q_learning",), "answered the handle 1, which is not a new object's"),
+}
+assert set(MISREPLY_CASES) == set(MISREPLIES)
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("name", list(MISREPLY_CASES))
+def test_a_solution_whose_replies_are_tampered_with_loses_the_parts(grader_for, tmp_path, name):
+    """The solution, with its replies sent in the wrong number or of the wrong kind by code
+    that took over the worker's answers, gets an error on each part graded, with a message
+    that says what came back (a batch one result too long, an invalid action, a string
+    or a bool for a number, a bool or a repeated handle for a new agent)."""
+    parts, words = MISREPLY_CASES[name]
+    path = write_submission(ps1_submissions.ASSIGNMENT, misreplying_submission(name, after="imports"), tmp_path)
+    result = grader_for(ps1_submissions.ASSIGNMENT).grade(name, path, parts=parts)
+    for part in parts:
+        verdict = result.parts[part]
+        assert verdict.status == "error" and words in verdict.message, (part, verdict.status, verdict.message)
+
+
+@pytest.mark.timeout(300)
+def test_a_bad_reply_from_the_reference_is_the_graders_failure(monkeypatch):
+    """A reference whose batches come back empty stops the grading with a GraderError that
+    names the part; the student is not charged with it."""
+    grader = Grader(AssignmentKit.load(ps1_submissions.ASSIGNMENT), seed=0)
+    try:
+        reference_session = grader._reference_session
+
+        def emptied():
+            session = reference_session()
+            real = session._request
+            monkeypatch.setattr(session, "_request", lambda op: [] if op.get("op") == "batch" else real(op))
+            return session
+
+        monkeypatch.setattr(grader, "_reference_session", emptied)
+        with pytest.raises(GraderError, match="the reference failed in part monte_carlo: a batch of"):
+            grader.grade("solution", config.source_notebook(ps1_submissions.ASSIGNMENT), parts=("monte_carlo",))
+    finally:
+        grader.close()
