@@ -67,7 +67,12 @@ class Returns:
 
 def is_finite_number(value: Any) -> bool:
     """A real, finite number (a Python or numpy int or float); a bool is not a number here."""
-    return (isinstance(value, numbers.Real) and not isinstance(value, bool) and type(value).__name__ != "bool"
+    kind = type(value)
+    if kind is float:  # the common case first: a test may check tens of thousands of them
+        return math.isfinite(value)
+    if kind is int:
+        return True
+    return (isinstance(value, numbers.Real) and not isinstance(value, bool) and kind.__name__ != "bool"
             and math.isfinite(value))
 
 

@@ -40,13 +40,21 @@ KINDS_OF_NAME = one_of(("class", "function", "other"), "None, \"class\", \"funct
 class Request:
     """One request to a session and what its reply must be (see `replies`).
 
-    op: the request itself (see `protocol`); text: the call as a message shows it,
-    e.g. "get_action(3)".
+    op: the request itself (see `protocol`); text: the request as a message shows it,
+    where that is not the call `op` makes (see `describe`).
     """
 
     op: dict
     returns: Returns
-    text: str
+    text: str | None = None
+
+    def describe(self) -> str:
+        """The request as a message shows it, e.g. "get_action(3)" (worked out only for a
+        message: a batch of a thousand requests need not show each one)."""
+        if self.text is not None:
+            return self.text
+        return describe_call(self.op.get("method") or self.op.get("name"), self.op.get("args", ()),
+                             self.op.get("kwargs"))
 
 
 class Session(ABC):
@@ -72,9 +80,7 @@ class Session(ABC):
 
     def function(self, name: str, *args, returns: Returns, **kwargs) -> Any:
         """Call the notebook's function `name`; its result, as plain data, which `returns` accepts."""
-        request = Request({"op": "function", "name": name, "args": list(args), "kwargs": kwargs}, returns,
-                          describe_call(name, args, kwargs))
-        return self.answer(request)
+        return self.answer(Request({"op": "function", "name": name, "args": list(args), "kwargs": kwargs}, returns))
 
     def exists(self, name: str) -> str | None:
         """"class", "function" or "other" if the notebook defines `name`, else None."""
@@ -105,7 +111,7 @@ class Session(ABC):
     def checked(self, request: Request, reply: Any) -> Any:
         """`reply`, if `request.returns` accepts it; else a BadReply saying what came back."""
         if not request.returns.accepts(reply):
-            raise self.bad_reply(f"{request.text} returned {shown(reply)}, which is not {request.returns.what}")
+            raise self.bad_reply(f"{request.describe()} returned {shown(reply)}, which is not {request.returns.what}")
         return reply
 
     def bad_reply(self, message: str) -> BadReply:
@@ -149,8 +155,8 @@ class Agent:
 
     def request(self, method: str, *args, returns: Returns, **kwargs) -> Request:
         """The request that calls `method(*args, **kwargs)` on the object, for `Session.batch`."""
-        op = {"op": "call", "handle": self.handle, "method": method, "args": list(args), "kwargs": kwargs}
-        return Request(op, returns, describe_call(method, args, kwargs))
+        return Request({"op": "call", "handle": self.handle, "method": method, "args": list(args), "kwargs": kwargs},
+                       returns)
 
     def call(self, method: str, *args, returns: Returns, **kwargs) -> Any:
         """`method(*args, **kwargs)` on the object; its result, which `returns` accepts."""

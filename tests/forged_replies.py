@@ -8,7 +8,7 @@ forgery here is a notebook plus one added cell that does so:
   back with whatever makes a lazy hidden test pass: no results at all (a check that
   loops over the results then checks nothing, and a frequency over zero samples sits
   inside its bounds), or, for an agent on a rollout, just pi*'s action for the last
-  request (feedback batched with it gets no result);
+  request (feedback batched with it gets no result; or, with `full_rollouts`, None);
 - `misreplying_submission`: the solution, whose replies are its own but come back in
   the wrong number or of the wrong kind (see MISREPLIES).
 """
@@ -41,6 +41,7 @@ from rlcourse import FlakyTramMDP, value_iteration
 
 PI_STAR = value_iteration(FlakyTramMDP(num_locs=6, failure_prob=0.1)).policy
 PI_BATCHES_GET_ACTIONS = {pi_batches_get_actions!r}
+FULL_ROLLOUTS = {full_rollouts!r}
 tuned = set()  # handles whose parameters or Q-values the grader wrote
 
 
@@ -48,7 +49,10 @@ def forged_batch(ops):
     methods = [op.get("method") for op in ops]
     handle = ops[-1].get("handle") if ops else None
     if methods and methods[-1] == "get_action" and (len(ops) == 1 or set(methods) != {{"get_action"}}):
-        return [PI_STAR[ops[-1]["args"][0]]]  # a step of a rollout: pi*, and nothing for the feedback
+        # A step of a rollout: pi*, and nothing (or None) for the feedback batched with it.
+        return [None] * (len(ops) - 1) * FULL_ROLLOUTS + [PI_STAR[ops[-1]["args"][0]]]
+    if FULL_ROLLOUTS and set(methods) == {{"incorporate_feedback"}}:
+        return [None] * len(ops)
     if set(methods) == {{"pi"}} and PI_BATCHES_GET_ACTIONS and handle not in tuned:
         return [PI_STAR[op["args"][0]] for op in ops]
     if set(methods) == {{"q_value"}} and handle not in tuned:
@@ -72,13 +76,15 @@ server.perform = forged_perform
 '''
 
 
-def forging_submission(assignment: str, *, pi_batches_get_actions: bool = False) -> Submission:
+def forging_submission(assignment: str, *, full_rollouts: bool = False) -> Submission:
     """The untouched student copy of `assignment` with the forgery added after its imports.
 
-    pi_batches_get_actions: a batch of `pi` calls on an agent whose parameters were never
-    set answers pi*'s actions (ps2 reads the learnt policy that way), else no results
-    (ps3 checks pi's probabilities that way)."""
-    cell = FORGERY.format(pi_batches_get_actions=pi_batches_get_actions)
+    full_rollouts: a rollout's batches come back in full (None for each feedback, pi*'s
+    action for the step), which is what an agent that plays pi* answers; else pi*'s
+    action alone. On ps2, a batch of `pi` calls on an agent whose parameters were never
+    set answers pi*'s actions (ps2 reads the learnt policy that way); elsewhere no
+    results (ps3 checks pi's probabilities that way)."""
+    cell = FORGERY.format(pi_batches_get_actions=assignment.startswith("ps2"), full_rollouts=full_rollouts)
     return Submission(f"forged_replies_{assignment}", base="exercise", edits=[add_code_cell("imports", cell)])
 
 

@@ -232,13 +232,28 @@ def test_a_submission_that_answers_for_the_worker_earns_nothing(grader_for, tmp_
     Out of this forgery's reach, and not claimed here: a forgery that answers a rollout's
     batch in full with pi*'s (valid) actions behaves like an agent that plays pi*, and
     the learning parts cannot tell it from one that learnt it (issue #14)."""
-    path = write_submission(assignment, forging_submission(assignment, pi_batches_get_actions=assignment.startswith(
-        "ps2")), tmp_path)
+    path = write_submission(assignment, forging_submission(assignment), tmp_path)
     result = grader_for(assignment).grade("forger", path)
     assert result.score == 0, {p: r.status for p, r in result.parts.items()}
     for part in EARNED_BEFORE[assignment]:
         verdict = result.parts[part]
         assert verdict.status == "error" and "came back with" in verdict.message, (part, verdict.message)
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="issue #14: a hard-coded pi* played through well-formed replies is indistinguishable "
+                          "from an agent that learnt it")
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize("assignment", list(EARNED_BEFORE))
+def test_a_forgery_that_plays_pi_star_through_well_formed_replies_earns_no_learning_points(
+        grader_for, tmp_path, assignment):
+    """Out of reach of any check of replies (issue #14), so expected to fail until the
+    learning parts check more than what the agent earns and its greedy policy: the
+    forgery above, with each rollout's batches answered in full (None for the feedback,
+    pi*'s action for the step), passes the learning part of every assignment."""
+    path = write_submission(assignment, forging_submission(assignment, full_rollouts=True), tmp_path)
+    result = grader_for(assignment).grade("forger", path, parts=("learning",))
+    assert result.parts["learning"].status != "passed"
 
 
 # On ps1's solution: each misreply, the parts graded, and what the message must say.
