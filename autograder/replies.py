@@ -80,7 +80,6 @@ ANYTHING = Returns("anything", lambda value: True)
 NOTHING = Returns("None", lambda value: value is None)
 FINITE_NUMBER = Returns("a finite number", is_finite_number)
 INTEGER = Returns("an integer", lambda value: isinstance(value, int) and not isinstance(value, bool))
-TEXT = Returns("a string", lambda value: isinstance(value, str))
 
 
 def one_of(values: Iterable, what: str | None = None) -> Returns:
@@ -138,11 +137,6 @@ def dict_of(each: Returns) -> Returns:
     """A dict (any keys) whose every value `each` accepts."""
     return Returns(f"a dict whose values are each {each.what}",
                    lambda value: isinstance(value, dict) and all(each.accepts(x) for x in value.values()))
-
-
-def either(*choices: Returns) -> Returns:
-    """A reply that one of `choices` accepts."""
-    return Returns(" or ".join(c.what for c in choices), lambda value: any(c.accepts(value) for c in choices))
 
 
 def _items(value, ndim: int) -> list | tuple | None:
