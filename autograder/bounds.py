@@ -18,9 +18,10 @@ KiB, MiB = 1024, 1024**2
 
 # --- the submitted notebook (notebook.py) --------------------------------------------
 
-NOTEBOOK_BYTES = 16 * MiB
-"""The largest notebook file read; a worker could not hold a larger one anyway (the
-default `Limits.file_bytes`)."""
+NOTEBOOK_BYTES = 64 * MiB
+"""The largest notebook file read. A notebook saved after a run holds its outputs (plots,
+logs), tens of MB of them; the worker gets the code only (`worker_copy`), and
+NOTEBOOK_CONTAINERS bounds what parsing the rest costs."""
 
 NOTEBOOK_CELLS = 2000
 """The most cells a notebook may have (the assignments have fewer than 30)."""

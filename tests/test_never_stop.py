@@ -285,7 +285,7 @@ def test_a_notebook_over_the_size_cap_is_not_read(assignment, tmp_path):
     nb = json.loads(config.source_notebook(ASSIGNMENT).read_text())
     nb["cells"][0]["source"] = "x" * (bounds.NOTEBOOK_BYTES + 1)
     path.write_text(json.dumps(nb))
-    with pytest.raises(SubmissionError, match="larger than 16 MiB.*Clear Outputs"):
+    with pytest.raises(SubmissionError, match=f"larger than {bounds.NOTEBOOK_BYTES // bounds.MiB} MiB.*Clear Outputs"):
         build_program(assignment, path)
 
 
