@@ -22,9 +22,7 @@ read raises `SubmissionError` with a message that says what to fix.
 
 from __future__ import annotations
 
-import io
 import json
-import tokenize
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,12 +30,10 @@ from typing import Sequence
 
 import nbformat
 
+from autograder.ipython_syntax import PYTHON_CELL_MAGICS, cell_magic, strip_ipython  # noqa: F401 (re-exported)
+
 NBFORMAT_MAJOR = 4
 KINDS = ("given", "answer", "test", "markdown", "other")
-
-# Cell magics whose body is Python: only the magic line is removed. A cell under any
-# other cell magic (%%bash, %%writefile, %%html, ...) is not Python and is left out.
-PYTHON_CELL_MAGICS = frozenset({"time", "timeit", "capture", "prun", "debug"})
 
 
 class SubmissionError(ValueError):
@@ -237,94 +233,6 @@ def _read_notebook(path: Path) -> nbformat.NotebookNode:
             "save it again in Jupyter, or copy your answers into a fresh copy of the exercise notebook"
         ) from None
     return nb
-
-
-# --- IPython syntax -------------------------------------------------------------------
-
-def _statement_rows(source: str, masked: set[int]) -> set[int]:
-    """Tokenize `source` with the lines in `masked` (1-based) replaced by `pass`; return
-    the masked rows that are then statements of their own (outside brackets and
-    strings). Rows after a point where tokenizing fails are not returned."""
-    lines = source.splitlines(keepends=True)
-    for row in masked:
-        line = lines[row - 1]
-        indent = line[: len(line) - len(line.lstrip())]
-        lines[row - 1] = indent + "pass" + ("\n" if line.endswith("\n") else "")
-    confirmed: set[int] = set()
-    depth, at_start = 0, True
-    try:
-        for tok in tokenize.generate_tokens(io.StringIO("".join(lines)).readline):
-            if tok.type in (tokenize.NEWLINE, tokenize.INDENT, tokenize.DEDENT):
-                at_start = True
-                continue
-            if tok.type in (tokenize.NL, tokenize.COMMENT, tokenize.ENDMARKER):
-                continue
-            row = tok.start[0]
-            if at_start and depth == 0 and row in masked and tok.type == tokenize.NAME and tok.string == "pass":
-                confirmed.add(row)
-            at_start = False
-            if tok.type == tokenize.OP and tok.string in ("(", "[", "{"):
-                depth += 1
-            elif tok.type == tokenize.OP and tok.string in (")", "]", "}"):
-                depth = max(0, depth - 1)
-    except (tokenize.TokenError, SyntaxError):  # IndentationError is a SyntaxError
-        pass
-    return confirmed
-
-
-def _magic_rows(source: str) -> set[int]:
-    """The rows (1-based) holding an IPython line magic or shell command: lines that
-    start with % or ! where a Python statement would start (not inside a string or
-    brackets, so `x = (a\\n% b)` is left alone)."""
-    candidates = {
-        row for row, line in enumerate(source.splitlines(), start=1) if line.lstrip().startswith(("%", "!"))
-    }
-    believed = set(candidates)
-    while True:
-        confirmed = _statement_rows(source, believed)
-        if confirmed == believed:
-            return believed
-        # Drop the first row that is not confirmed (it is part of an expression, or
-        # masking it broke the code) and try again with the rest.
-        believed.discard(min(believed - confirmed))
-
-
-def cell_magic(source: str) -> str | None:
-    """The name of the cell magic the cell starts with (`%%time` -> "time"), or None."""
-    first = next((line.strip() for line in source.splitlines() if line.strip()), "")
-    if not first.startswith("%%"):
-        return None
-    return first[2:].split(maxsplit=1)[0] if first[2:].strip() else ""
-
-
-def strip_ipython(source: str) -> tuple[str | None, list[str]]:
-    """Remove IPython syntax from a cell and return (the new source, the removed lines).
-
-    A cell magic whose body is Python (%%time, %%capture, ...) loses its first line; a
-    cell under any other cell magic (%%bash, %%writefile, ...) is not Python, and None
-    is returned instead of a source. Line magics and shell commands (`%pip ...`,
-    `!ls`) are replaced by `pass`, so that the line numbers stay the same.
-    """
-    removed: list[str] = []
-    magic = cell_magic(source)
-    if magic is not None:
-        lines = source.splitlines(keepends=True)
-        first = next(i for i, line in enumerate(lines) if line.strip())
-        removed.append(lines[first].strip())
-        if magic not in PYTHON_CELL_MAGICS:
-            return None, removed
-        lines[first] = "\n" if lines[first].endswith("\n") else ""
-        source = "".join(lines)
-    rows = _magic_rows(source)
-    if rows:
-        lines = source.splitlines(keepends=True)
-        for row in sorted(rows):
-            line = lines[row - 1]
-            removed.append(line.strip())
-            indent = line[: len(line) - len(line.lstrip())]
-            lines[row - 1] = indent + "pass  # IPython line removed" + ("\n" if line.endswith("\n") else "")
-        source = "".join(lines)
-    return source, removed
 
 
 # --- building the program ---------------------------------------------------------------
