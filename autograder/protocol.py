@@ -47,6 +47,12 @@ REPR_CHARS = 200
 MAX_INT_BITS = 14_000
 """Larger ints travel as opaque values: about the 4300 digits that int() and str() accept."""
 
+MAX_SHARED_HASH = 8
+"""The most keys of one $set, $frozenset, $map or $table that may share a hash value.
+Python finds a key by comparing it with every key of the same hash, so n keys of one
+hash cost n*n comparisons; the values of a program have a few at most (-1 and -2 share
+one), while a message built to be slow has nothing else."""
+
 # Element kinds of numpy dtypes that travel as arrays: bool, signed and unsigned
 # integers, floats, complex numbers, unicode strings and Python objects.
 ARRAY_KINDS = "biufcUO"
@@ -274,6 +280,8 @@ def dumps(message):
 
 # ---------------------------------------------------------------- decoding
 
+_HASH_MODULUS = sys.hash_info.modulus  # ints below it are their own hash
+
 
 def loads(line):
     """The value one line of JSON bytes (or str) stands for; ProtocolError when it is malformed."""
@@ -330,12 +338,23 @@ def _expect(value, kinds, what):
     return value
 
 
-def _hashable(value, what):
-    try:
-        hash(value)
-    except TypeError:
-        raise ProtocolError(f"{what} is not hashable ({type(value).__name__})") from None
-    return value
+def _distinct(pairs, what):
+    """A dict of the (key, value) `pairs`, the last value of a key kept; ProtocolError for
+    an unhashable key or when more than MAX_SHARED_HASH distinct keys share one hash value
+    (each new key is compared with at most that many: linear time)."""
+    result, shared = {}, {}
+    for key, value in pairs:
+        try:
+            digest = hash(key) % _HASH_MODULUS  # an int below the modulus: its own hash, so `shared` is fast
+        except TypeError:
+            raise ProtocolError(f"{what} is not hashable ({type(key).__name__})") from None
+        size = len(result)
+        result[key] = value
+        if len(result) > size:
+            shared[digest] = count = shared.get(digest, 0) + 1
+            if count > MAX_SHARED_HASH:
+                raise ProtocolError(f"more than {MAX_SHARED_HASH} {what}s of one container share a hash value")
+    return result
 
 
 _NON_FINITE = {"nan": math.nan, "inf": math.inf, "-inf": -math.inf}
@@ -358,26 +377,34 @@ def _decode_tuple(payload, depth):
     return tuple(decode(item, depth) for item in _expect(payload, list, "$tuple"))
 
 
-def _decode_map(payload, depth):
-    result = {}
-    for pair in _expect(payload, list, "$map"):
+def _pairs(payload, depth, what):
+    """The decoded (key, value) pairs of a $map or $table payload, one at a time."""
+    for pair in _expect(payload, list, what):
         if not isinstance(pair, list) or len(pair) != 2:
-            raise ProtocolError("each $map entry must be a [key, value] pair")
-        key = _hashable(decode(pair[0], depth), "a $map key")
-        result[key] = decode(pair[1], depth)
-    return result
+            raise ProtocolError(f"each {what} entry must be a [key, value] pair")
+        yield decode(pair[0], depth), decode(pair[1], depth)
+
+
+def _decode_map(payload, depth):
+    return _distinct(_pairs(payload, depth, "$map"), "$map key")
 
 
 def _decode_table(payload, depth):
-    return Table(_decode_map(payload, depth))
+    return Table(_distinct(_pairs(payload, depth, "$table"), "$table key"))
+
+
+def _items(payload, depth, what):
+    """The decoded items of a $set or $frozenset payload, as keys of a dict."""
+    items = (decode(item, depth) for item in _expect(payload, list, what))
+    return _distinct(((item, None) for item in items), f"{what} item")
 
 
 def _decode_set(payload, depth):
-    return {_hashable(decode(item, depth), "a $set item") for item in _expect(payload, list, "$set")}
+    return set(_items(payload, depth, "$set"))
 
 
 def _decode_frozenset(payload, depth):
-    return frozenset(_decode_set(_expect(payload, list, "$frozenset"), depth))
+    return frozenset(_items(payload, depth, "$frozenset"))
 
 
 def _decode_complex(payload, depth):

@@ -1,0 +1,113 @@
+"""autograder.protocol: decoding a reply costs time and memory linear in its length,
+whatever the worker sends (student code can write any line on the reply pipe).
+
+Each attack below made the old decoder take minutes or allocate a gigabyte; each now
+gets a ProtocolError saying what was refused, within a time bound far above the honest
+cost (CPU time of this process, so that a loaded machine does not make them flaky) and
+a memory bound (the peak that tracemalloc sees, numpy's buffers included).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import sys
+import time
+import tracemalloc
+
+import pytest
+
+from autograder import protocol
+from autograder.protocol import ProtocolError
+
+MODULUS = sys.hash_info.modulus  # i * MODULUS hashes to 0 for every int i
+MiB = 1024 * 1024
+
+
+def line_of(value) -> bytes:
+    """`value` (a JSON-ready structure) as a reply line would carry it."""
+    return json.dumps(value, separators=(",", ":")).encode("ascii")
+
+
+def measured_loads(line):
+    """(the value or the ProtocolError, CPU seconds, peak bytes) of protocol.loads(line)."""
+    tracemalloc.start()
+    started = time.process_time()
+    try:
+        outcome = protocol.loads(line)
+    except ProtocolError as error:
+        outcome = error
+    finally:
+        seconds = time.process_time() - started
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+    return outcome, seconds, peak
+
+
+def assert_refused(line, match, seconds=2.0, peak=32 * MiB):
+    """loads(line) raises a ProtocolError matching `match` within `seconds` of CPU and `peak` bytes."""
+    outcome, took, used = measured_loads(line)
+    assert isinstance(outcome, ProtocolError), f"decoded to a {type(outcome).__name__}"
+    assert match in str(outcome), str(outcome)
+    assert took < seconds, f"{took:.1f} s"
+    assert used < peak, f"{used / MiB:.0f} MiB"
+
+
+# ---------------------------------------------------------------- keys that hash alike
+
+def colliding(kind: str, count: int) -> list:
+    """`count` distinct encoded keys of `kind` that all have one hash value."""
+    if kind == "int":
+        return [i * MODULUS for i in range(1, count + 1)]
+    if kind == "tuple":
+        return [{"$tuple": [i * MODULUS, 0]} for i in range(1, count + 1)]
+    if kind == "frozenset":
+        return [{"$frozenset": [i * MODULUS]} for i in range(1, count + 1)]
+    if kind == "complex":  # hash(complex(a, b)) is hash(a) + 1000003 * hash(b)
+        return [{"$complex": [float(1000003 * (10**9 - i)), float(i)]} for i in range(count)]
+    raise ValueError(kind)
+
+
+def container(tag: str, keys: list) -> dict:
+    return {tag: keys if tag in ("$set", "$frozenset") else [[key, 0] for key in keys]}
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("tag", ["$set", "$frozenset", "$map", "$table"])
+def test_containers_of_keys_that_hash_alike_are_refused_at_once(tag):
+    """80,000 int keys of one hash (2 MB; the old decoder took about half a minute) are refused
+    in well under two seconds, naming the container."""
+    assert_refused(line_of(container(tag, colliding("int", 80_000))), f"{tag} ")
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("kind", ["tuple", "frozenset", "complex"])
+def test_keys_of_any_type_that_hash_alike_are_refused(kind):
+    """Tuples, frozensets and complex numbers whose hashes the sender chose are refused too."""
+    keys = colliding(kind, 40_000)
+    assert len({hash(protocol.decode(copy.deepcopy(key))) for key in keys[:100]}) == 1
+    assert_refused(line_of({"$set": keys}), "share a hash value")
+
+
+def test_a_few_keys_of_one_hash_still_decode():
+    """Up to MAX_SHARED_HASH keys of one hash (as -1 and -2 are) decode; one more is refused."""
+    allowed = colliding("int", protocol.MAX_SHARED_HASH)
+    assert protocol.loads(line_of({"$set": allowed})) == set(allowed)
+    assert protocol.loads(line_of({"$map": [[-1, "a"], [-2, "b"]]})) == {-1: "a", -2: "b"}
+    with pytest.raises(ProtocolError, match="share a hash value"):
+        protocol.loads(line_of({"$set": colliding("int", protocol.MAX_SHARED_HASH + 1)}))
+
+
+@pytest.mark.timeout(60)
+def test_many_small_groups_of_one_hash_cost_linear_time():
+    """80,000 keys in groups of MAX_SHARED_HASH per hash value: allowed, and decoded in linear time."""
+    group = protocol.MAX_SHARED_HASH
+    keys = [(i // group) + (i % group) * MODULUS for i in range(80_000)]
+    outcome, seconds, _ = measured_loads(line_of({"$set": keys}))
+    assert outcome == set(keys) and seconds < 2.0
+
+
+def test_equal_items_are_not_counted_as_sharing_a_hash():
+    """A set of many equal items (the nans a set of nans decodes to) is one item, not a refusal."""
+    assert protocol.loads(protocol.dumps({float("nan") for _ in range(100)})).__len__() == 1
+    assert protocol.loads(line_of({"$set": [7] * 1000})) == {7}
