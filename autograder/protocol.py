@@ -23,6 +23,9 @@ Nothing is ever pickled: decoding builds only the types above (and `Opaque`), so
 message from an untrusted worker can at worst be wrong, never run code in the grader.
 `loads` rejects anything else with a `ProtocolError`: bad JSON, an unknown tag, a
 payload of the wrong shape, nesting deeper than MAX_DEPTH, a line over MAX_MESSAGE_BYTES.
+Its time and memory are linear in the line's length whatever the line holds: it also
+refuses what would make them grow faster (keys built to share a hash value, arrays far
+larger than the message, unsized string dtypes).
 
 This module imports nothing from the project and only the standard library at the
 top (numpy is imported when an array is decoded): the sandbox sends its source to
@@ -53,13 +56,24 @@ Python finds a key by comparing it with every key of the same hash, so n keys of
 hash cost n*n comparisons; the values of a program have a few at most (-1 and -2 share
 one), while a message built to be slow has nothing else."""
 
+ARRAY_BYTES_PER_BYTE = 16
+"""The numpy arrays and scalars of one message may hold this many bytes per byte of the
+message, plus ARRAY_BYTES_FREE. An element takes at least two bytes of the message and
+at most 32 bytes of memory (complex256); only strings padded to a wide dtype take more."""
+
+ARRAY_BYTES_FREE = 16 * 1024 * 1024
+"""The bytes of arrays any message may hold besides ARRAY_BYTES_PER_BYTE's share."""
+
+MAX_DTYPE_CHARS = 32
+"""The longest dtype name accepted ("complex256", "<U100000"); numpy parses longer ones slowly."""
+
 # Element kinds of numpy dtypes that travel as arrays: bool, signed and unsigned
 # integers, floats, complex numbers, unicode strings and Python objects.
 ARRAY_KINDS = "biufcUO"
 
 
 class ProtocolError(ValueError):
-    """A message that does not follow the encoding (or is too large or too deep)."""
+    """A message that does not follow the encoding, or that the limits refuse (too large, too deep, too costly)."""
 
 
 class Opaque:
@@ -283,8 +297,26 @@ def dumps(message):
 _HASH_MODULUS = sys.hash_info.modulus  # ints below it are their own hash
 
 
+class _Budget:
+    """What the numpy arrays of one message may still allocate, in bytes."""
+
+    __slots__ = ("left",)
+
+    def __init__(self, message_bytes):
+        self.left = ARRAY_BYTES_PER_BYTE * message_bytes + ARRAY_BYTES_FREE
+
+    def spend(self, nbytes, what):
+        """Take `nbytes` for `what`, or raise ProtocolError (before anything is allocated)."""
+        if nbytes > self.left:
+            raise ProtocolError(f"{what} would take {nbytes} bytes, more than the {self.left} bytes "
+                                "left for the arrays of this message")
+        self.left -= nbytes
+
+
 def loads(line):
-    """The value one line of JSON bytes (or str) stands for; ProtocolError when it is malformed."""
+    """The value one line of JSON bytes (or str) stands for; ProtocolError when it is malformed.
+
+    Its time and memory are linear in len(line) (see `decode` for the limits that ensure it)."""
     if len(line) > MAX_MESSAGE_BYTES:
         raise ProtocolError(f"a message of {len(line)} bytes is over the limit of {MAX_MESSAGE_BYTES} bytes")
     try:
@@ -293,7 +325,7 @@ def loads(line):
         raise
     except (ValueError, RecursionError) as error:  # JSONDecodeError, bad UTF-8, an int too long
         raise ProtocolError(f"not a JSON line: {error}"[:300]) from None
-    return decode(data)
+    return decode(data, 0, _Budget(len(line)))
 
 
 def _reject_constant(name):
@@ -307,8 +339,16 @@ def _parse_float(text):
     return number
 
 
-def decode(data, depth=0):
-    """The value a JSON-ready structure stands for (the inverse of `encode`)."""
+def decode(data, depth=0, budget=None):
+    """The value a JSON-ready structure stands for (the inverse of `encode`).
+
+    Besides what does not follow the encoding, a ProtocolError refuses what would cost
+    more than linear time or memory: nesting deeper than MAX_DEPTH; a $set, $frozenset,
+    $map or $table with more than MAX_SHARED_HASH keys of one hash; arrays needing more
+    bytes than `budget` has left (by default, a MAX_MESSAGE_BYTES message's budget); a
+    dtype without a size or with a name over MAX_DTYPE_CHARS characters.
+    """
+    budget = _Budget(MAX_MESSAGE_BYTES) if budget is None else budget
     if depth > MAX_DEPTH:
         raise ProtocolError(f"the message is nested deeper than {MAX_DEPTH} levels")
     if data is None or isinstance(data, (bool, int, str)):
@@ -318,15 +358,15 @@ def decode(data, depth=0):
             raise ProtocolError("a non-finite float must be tagged")
         return data
     if isinstance(data, list):
-        return [decode(item, depth + 1) for item in data]
+        return [decode(item, depth + 1, budget) for item in data]
     if isinstance(data, dict):
         if _looks_like_tag(data):
             (tag, payload), = data.items()
             decoder = _DECODERS.get(tag)
             if decoder is None:
                 raise ProtocolError(f"unknown tag {tag[:40]!r}")
-            return decoder(payload, depth + 1)
-        return {_expect(key, str, "a dict key"): decode(item, depth + 1) for key, item in data.items()}
+            return decoder(payload, depth + 1, budget)
+        return {_expect(key, str, "a dict key"): decode(item, depth + 1, budget) for key, item in data.items()}
     raise ProtocolError(f"unexpected JSON value of type {type(data).__name__}")
 
 
@@ -336,6 +376,11 @@ def _expect(value, kinds, what):
     if not isinstance(value, kinds) or (isinstance(value, bool) and bool not in kinds):
         raise ProtocolError(f"{what} has the wrong type ({type(value).__name__})")
     return value
+
+
+def _has_keys(payload, keys):
+    """Whether `payload` is a dict with exactly the names `keys` (a set)."""
+    return isinstance(payload, dict) and payload.keys() == keys
 
 
 def _distinct(pairs, what):
@@ -360,7 +405,7 @@ def _distinct(pairs, what):
 _NON_FINITE = {"nan": math.nan, "inf": math.inf, "-inf": -math.inf}
 
 
-def _decode_float(payload, depth):
+def _decode_float(payload, depth, budget):
     if not isinstance(payload, str) or payload not in _NON_FINITE:
         raise ProtocolError(f"$float must be one of {sorted(_NON_FINITE)}")
     return _NON_FINITE[payload]
@@ -368,117 +413,130 @@ def _decode_float(payload, depth):
 
 def _real(data, what):
     """A real number: a JSON number or a tagged non-finite float."""
-    if isinstance(data, dict) and list(data) == ["$float"]:
-        return _decode_float(data["$float"], 0)
+    if isinstance(data, dict) and len(data) == 1 and "$float" in data:
+        return _decode_float(data["$float"], 0, None)
     return float(_expect(data, (int, float), what))
 
 
-def _decode_tuple(payload, depth):
-    return tuple(decode(item, depth) for item in _expect(payload, list, "$tuple"))
+def _decode_tuple(payload, depth, budget):
+    return tuple(decode(item, depth, budget) for item in _expect(payload, list, "$tuple"))
 
 
-def _pairs(payload, depth, what):
+def _pairs(payload, depth, budget, what):
     """The decoded (key, value) pairs of a $map or $table payload, one at a time."""
     for pair in _expect(payload, list, what):
         if not isinstance(pair, list) or len(pair) != 2:
             raise ProtocolError(f"each {what} entry must be a [key, value] pair")
-        yield decode(pair[0], depth), decode(pair[1], depth)
+        yield decode(pair[0], depth, budget), decode(pair[1], depth, budget)
 
 
-def _decode_map(payload, depth):
-    return _distinct(_pairs(payload, depth, "$map"), "$map key")
+def _decode_map(payload, depth, budget):
+    return _distinct(_pairs(payload, depth, budget, "$map"), "$map key")
 
 
-def _decode_table(payload, depth):
-    return Table(_distinct(_pairs(payload, depth, "$table"), "$table key"))
+def _decode_table(payload, depth, budget):
+    return Table(_distinct(_pairs(payload, depth, budget, "$table"), "$table key"))
 
 
-def _items(payload, depth, what):
+def _items(payload, depth, budget, what):
     """The decoded items of a $set or $frozenset payload, as keys of a dict."""
-    items = (decode(item, depth) for item in _expect(payload, list, what))
+    items = (decode(item, depth, budget) for item in _expect(payload, list, what))
     return _distinct(((item, None) for item in items), f"{what} item")
 
 
-def _decode_set(payload, depth):
-    return set(_items(payload, depth, "$set"))
+def _decode_set(payload, depth, budget):
+    return set(_items(payload, depth, budget, "$set"))
 
 
-def _decode_frozenset(payload, depth):
-    return frozenset(_items(payload, depth, "$frozenset"))
+def _decode_frozenset(payload, depth, budget):
+    return frozenset(_items(payload, depth, budget, "$frozenset"))
 
 
-def _decode_complex(payload, depth):
+def _decode_complex(payload, depth, budget):
     if not isinstance(payload, list) or len(payload) != 2:
         raise ProtocolError("$complex must be [re, im]")
     return complex(_real(payload[0], "a $complex part"), _real(payload[1], "a $complex part"))
 
 
-def _decode_bytes(payload, depth):
+def _decode_bytes(payload, depth, budget):
     try:
         return base64.b64decode(_expect(payload, str, "$bytes"), validate=True)
     except ValueError:
         raise ProtocolError("$bytes is not valid base64") from None
 
 
-def _decode_opaque(payload, depth):
-    if not isinstance(payload, dict) or sorted(payload) != ["repr", "type"]:
+def _decode_opaque(payload, depth, budget):
+    if not _has_keys(payload, {"type", "repr"}):
         raise ProtocolError('$opaque must be {"type": ..., "repr": ...}')
     return Opaque(_expect(payload["type"], str, "$opaque type"), _expect(payload["repr"], str, "$opaque repr"))
 
 
 def _dtype(numpy, name):
-    """The numpy dtype `name` stands for, if it is one of the kinds that travel."""
+    """The numpy dtype `name` stands for, if it is one of the kinds that travel with a size."""
+    if len(_expect(name, str, "a dtype")) > MAX_DTYPE_CHARS:
+        raise ProtocolError(f"a dtype name of {len(name)} characters is too long")
     try:
-        dtype = numpy.dtype(_expect(name, str, "a dtype"))
-    except TypeError:
-        raise ProtocolError(f"unknown dtype {name[:40]!r}") from None
+        dtype = numpy.dtype(name)
+    except Exception:  # numpy's parser raises TypeError, ValueError, SyntaxError...
+        raise ProtocolError(f"unknown dtype {name!r}") from None
     if dtype.kind not in ARRAY_KINDS or dtype.fields is not None or dtype.subdtype is not None:
-        raise ProtocolError(f"dtype {name[:40]!r} is not allowed")
+        raise ProtocolError(f"dtype {name!r} is not allowed")
+    if dtype.itemsize == 0:  # "U": numpy would size it by the longest element, at every element
+        raise ProtocolError(f"dtype {name!r} has no size")
     return dtype
 
 
-def _decode_scalar(payload, depth):
+def _decode_scalar(payload, depth, budget):
     import numpy
 
-    if not isinstance(payload, dict) or sorted(payload) != ["dtype", "value"]:
+    if not _has_keys(payload, {"dtype", "value"}):
         raise ProtocolError('$scalar must be {"dtype": ..., "value": ...}')
     dtype = _dtype(numpy, payload["dtype"])
     if dtype.kind == "O":
         raise ProtocolError("a $scalar cannot have dtype object")
-    return _to_array(numpy, [_element(numpy, dtype, payload["value"], depth)], dtype)[0]
+    budget.spend(dtype.itemsize, f"a $scalar of dtype {dtype.str}")
+    return _to_array(numpy, [_element(numpy, dtype, payload["value"], depth, budget)], dtype)[0]
 
 
-def _element(numpy, dtype, data, depth):
-    """One array element, checked against the kind of `dtype`."""
+def _element(numpy, dtype, data, depth, budget):
+    """One array element, checked against the kind (and a string's length against the size) of `dtype`."""
     kind = dtype.kind
     if kind == "O":
-        return decode(data, depth)
+        return decode(data, depth, budget)
     if kind == "b":
         return _expect(data, bool, "a bool element")
     if kind in "iu":
         return _expect(data, int, "an integer element")
     if kind == "U":
-        return _expect(data, str, "a string element")
-    if kind == "c" and isinstance(data, dict) and list(data) == ["$complex"]:
-        return _decode_complex(data["$complex"], depth)
+        if len(_expect(data, str, "a string element")) > dtype.itemsize // 4:
+            raise ProtocolError(f"a string element of {len(data)} characters does not fit dtype {dtype.str}")
+        return data
+    if kind == "c" and isinstance(data, dict) and len(data) == 1 and "$complex" in data:
+        return _decode_complex(data["$complex"], depth, budget)
     return _real(data, "a number element")  # kinds "f" and "c"
 
 
-def _decode_array(payload, depth):
+def _decode_array(payload, depth, budget):
     import numpy
 
-    if not isinstance(payload, dict) or sorted(payload) != ["data", "dtype", "shape"]:
+    if not _has_keys(payload, {"data", "dtype", "shape"}):
         raise ProtocolError('an array must be {"dtype": ..., "shape": ..., "data": ...}')
     dtype = _dtype(numpy, payload["dtype"])
     shape = _expect(payload["shape"], list, "an array shape")
-    if len(shape) > 32 or not all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in shape):
-        raise ProtocolError("an array shape must be a list of at most 32 non-negative integers")
-    if math.prod(shape) > MAX_MESSAGE_BYTES:
+    if len(shape) > 32 or not all(type(n) is int and 0 <= n <= MAX_MESSAGE_BYTES for n in shape):
+        raise ProtocolError(f"an array shape must be a list of at most 32 integers from 0 to {MAX_MESSAGE_BYTES}")
+    count = math.prod(shape)
+    if count > MAX_MESSAGE_BYTES:
         raise ProtocolError(f"an array of shape {shape} is too large")
-    flat = []
-    _flatten(payload["data"], shape, flat)
-    elements = [_element(numpy, dtype, item, depth + len(shape)) for item in flat]
-    return _to_array(numpy, elements, dtype).reshape(shape)
+    budget.spend(count * dtype.itemsize, f"an array of shape {shape} and dtype {dtype.str}")
+    elements = []
+    _flatten(payload["data"], shape, 0, elements)
+    for index, item in enumerate(elements):
+        elements[index] = _element(numpy, dtype, item, depth + len(shape), budget)
+    try:
+        return _to_array(numpy, elements, dtype).reshape(shape)
+    except ValueError as error:  # a shape with a 0 whose other sizes multiply past what numpy can index
+        raise ProtocolError(f"an array of shape {shape} cannot be made: {error}"[:200]) from None
 
 
 def _to_array(numpy, elements, dtype):
@@ -494,15 +552,15 @@ def _to_array(numpy, elements, dtype):
         raise ProtocolError(f"an element does not fit dtype {dtype.str}: {error}"[:200]) from None
 
 
-def _flatten(data, shape, out):
-    """Append the elements of nested lists `data` to `out`, checking they have exactly `shape`."""
-    if not shape:
+def _flatten(data, shape, axis, out):
+    """Append the elements of nested lists `data` to `out`, checking they have exactly `shape[axis:]`."""
+    if axis == len(shape):
         out.append(data)
         return
-    if not isinstance(data, list) or len(data) != shape[0]:
+    if not isinstance(data, list) or len(data) != shape[axis]:
         raise ProtocolError("the array data does not have the shape it claims")
     for item in data:
-        _flatten(item, shape[1:], out)
+        _flatten(item, shape, axis + 1, out)
 
 
 _DECODERS = {

@@ -111,3 +111,57 @@ def test_equal_items_are_not_counted_as_sharing_a_hash():
     """A set of many equal items (the nans a set of nans decodes to) is one item, not a refusal."""
     assert protocol.loads(protocol.dumps({float("nan") for _ in range(100)})).__len__() == 1
     assert protocol.loads(line_of({"$set": [7] * 1000})) == {7}
+
+
+# ---------------------------------------------------------------- arrays larger than the message
+
+def test_a_tiny_reply_cannot_declare_a_huge_string_dtype():
+    """A 70-byte $scalar of dtype <U250000000 (the old decoder allocated 1 GB for it) is refused."""
+    line = line_of({"$scalar": {"dtype": "<U250000000", "value": ""}})
+    assert len(line) < 70
+    assert_refused(line, "would take 1000000000 bytes", peak=MiB)
+
+
+@pytest.mark.parametrize("dtype", ["<U0", "U", "str"])
+def test_a_string_dtype_without_a_size_is_refused(dtype):
+    """Given an unsized string dtype, numpy sizes every element by the longest one: 250,000 elements
+    and one string of 1,000 characters took 1 GB. Such a dtype is refused."""
+    data = ["x" * 1000] + [""] * 249_999
+    line = line_of({"$ndarray": {"dtype": dtype, "shape": [len(data)], "data": data}})
+    assert_refused(line, "has no size")
+
+
+def test_wide_string_arrays_are_held_to_the_message_budget():
+    """250,000 empty strings declared <U1000 (1 GB from 0.75 MB) are refused before numpy allocates."""
+    line = line_of({"$ndarray": {"dtype": "<U1000", "shape": [250_000], "data": [""] * 250_000}})
+    assert_refused(line, "left for the arrays of this message")
+
+
+def test_the_arrays_of_one_message_share_one_budget():
+    """300 small scalars of 400 KB each (120 MB from a 20 KB message) are refused together."""
+    line = line_of([{"$scalar": {"dtype": "<U100000", "value": ""}} for _ in range(300)])
+    assert_refused(line, "left for the arrays of this message")
+    budget = protocol.ARRAY_BYTES_PER_BYTE * len(line) + protocol.ARRAY_BYTES_FREE
+    assert budget < 300 * 400_000
+
+
+def test_a_string_longer_than_its_dtype_is_refused_not_cut():
+    """numpy would silently cut "abc" to "a" for dtype <U1; the decoder refuses it."""
+    with pytest.raises(ProtocolError, match="does not fit dtype <U1"):
+        protocol.loads(line_of({"$ndarray": {"dtype": "<U1", "shape": [1], "data": ["abc"]}}))
+
+
+@pytest.mark.parametrize("shape", [[0, 10**20], [2, 0, 2**70], [0] + [2**23] * 4])
+def test_shapes_numpy_cannot_make_are_a_protocol_error(shape):
+    """An empty array with absurd other sizes raised numpy's own ValueError, which the grader did not catch."""
+    data = [[] for _ in range(shape[0])] if shape[0] else []
+    line = line_of({"$ndarray": {"dtype": "float64", "shape": shape, "data": data}})
+    with pytest.raises(ProtocolError, match="shape"):
+        protocol.loads(line)
+
+
+@pytest.mark.parametrize("name", ["0:u7|", "0,040a", "f8" * 40])
+def test_dtype_names_numpy_chokes_on_are_a_protocol_error(name):
+    """numpy's dtype parser raises ValueError or SyntaxError for some names; those, and long names, are refused."""
+    with pytest.raises(ProtocolError, match="dtype"):
+        protocol.loads(line_of({"$ndarray": {"dtype": name, "shape": [], "data": 0}}))
