@@ -25,7 +25,7 @@ message from an untrusted worker can at worst be wrong, never run code in the gr
 payload of the wrong shape, nesting deeper than MAX_DEPTH, a line over MAX_MESSAGE_BYTES.
 Its time and memory are linear in the line's length whatever the line holds: it also
 refuses what would make them grow faster (keys built to share a hash value, arrays far
-larger than the message, unsized string dtypes).
+larger than the message, unsized string dtypes, ints too long to convert in linear time).
 
 This module imports nothing from the project and only the standard library at the
 top (numpy is imported when an array is decoded): the sandbox sends its source to
@@ -66,6 +66,9 @@ ARRAY_BYTES_FREE = 16 * 1024 * 1024
 
 MAX_DTYPE_CHARS = 32
 """The longest dtype name accepted ("complex256", "<U100000"); numpy parses longer ones slowly."""
+
+MAX_INT_DIGITS = 4300
+"""The most digits of an int (Python's own default limit, since int() takes quadratic time)."""
 
 # Element kinds of numpy dtypes that travel as arrays: bool, signed and unsigned
 # integers, floats, complex numbers, unicode strings and Python objects.
@@ -320,7 +323,7 @@ def loads(line):
     if len(line) > MAX_MESSAGE_BYTES:
         raise ProtocolError(f"a message of {len(line)} bytes is over the limit of {MAX_MESSAGE_BYTES} bytes")
     try:
-        data = json.loads(line, parse_constant=_reject_constant, parse_float=_parse_float)
+        data = json.loads(line, parse_constant=_reject_constant, parse_float=_parse_float, parse_int=_int_parser())
     except ProtocolError:
         raise
     except (ValueError, RecursionError) as error:  # JSONDecodeError, bad UTF-8, an int too long
@@ -337,6 +340,18 @@ def _parse_float(text):
     if not math.isfinite(number):
         raise ProtocolError(f"the number {text[:40]} is out of range")
     return number
+
+
+def _int_parser():
+    """None (json's own int) while the interpreter refuses ints of over MAX_INT_DIGITS digits,
+    as it does by default; else a parser that refuses them itself."""
+    return None if 0 < sys.get_int_max_str_digits() <= MAX_INT_DIGITS else _parse_int
+
+
+def _parse_int(text):
+    if len(text.lstrip("-")) > MAX_INT_DIGITS:
+        raise ProtocolError(f"an int of {len(text)} digits is too long")
+    return int(text)
 
 
 def decode(data, depth=0, budget=None):

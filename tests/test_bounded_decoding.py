@@ -15,6 +15,7 @@ import sys
 import time
 import tracemalloc
 
+import numpy as np
 import pytest
 
 from autograder import protocol
@@ -165,3 +166,18 @@ def test_dtype_names_numpy_chokes_on_are_a_protocol_error(name):
     """numpy's dtype parser raises ValueError or SyntaxError for some names; those, and long names, are refused."""
     with pytest.raises(ProtocolError, match="dtype"):
         protocol.loads(line_of({"$ndarray": {"dtype": name, "shape": [], "data": 0}}))
+
+
+# ---------------------------------------------------------------- ints and the interpreter's limit
+
+@pytest.mark.timeout(60)
+def test_huge_ints_are_refused_even_where_the_interpreter_allows_them():
+    """With Python's int digit limit switched off (int() is quadratic: 2 MB of digits took about
+    20 s), an int of over MAX_INT_DIGITS digits is still refused at once."""
+    previous = sys.get_int_max_str_digits()
+    sys.set_int_max_str_digits(0)
+    try:
+        assert protocol.loads(b"[" + b"9" * protocol.MAX_INT_DIGITS + b"]") == [int("9" * protocol.MAX_INT_DIGITS)]
+        assert_refused(b"[" + b"9" * 2_000_000 + b"]", "digits is too long")
+    finally:
+        sys.set_int_max_str_digits(previous)
