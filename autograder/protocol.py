@@ -319,7 +319,8 @@ class _Budget:
 def loads(line):
     """The value one line of JSON bytes (or str) stands for; ProtocolError when it is malformed.
 
-    Its time and memory are linear in len(line) (see `decode` for the limits that ensure it)."""
+    Its time is linear in len(line), and its peak memory under 32 bytes per byte of the
+    line plus what the arrays may take (see `decode` for the limits that ensure both)."""
     if len(line) > MAX_MESSAGE_BYTES:
         raise ProtocolError(f"a message of {len(line)} bytes is over the limit of {MAX_MESSAGE_BYTES} bytes")
     try:
@@ -357,6 +358,8 @@ def _parse_int(text):
 def decode(data, depth=0, budget=None):
     """The value a JSON-ready structure stands for (the inverse of `encode`).
 
+    `data` is used up: its lists and plain dicts are reused for the value (`loads` and
+    `encode` make fresh ones), so decoding needs little memory beyond that of `data`.
     Besides what does not follow the encoding, a ProtocolError refuses what would cost
     more than linear time or memory: nesting deeper than MAX_DEPTH; a $set, $frozenset,
     $map or $table with more than MAX_SHARED_HASH keys of one hash; arrays needing more
@@ -373,7 +376,9 @@ def decode(data, depth=0, budget=None):
             raise ProtocolError("a non-finite float must be tagged")
         return data
     if isinstance(data, list):
-        return [decode(item, depth + 1, budget) for item in data]
+        for index, item in enumerate(data):
+            data[index] = decode(item, depth + 1, budget)
+        return data
     if isinstance(data, dict):
         if _looks_like_tag(data):
             (tag, payload), = data.items()
@@ -381,7 +386,9 @@ def decode(data, depth=0, budget=None):
             if decoder is None:
                 raise ProtocolError(f"unknown tag {tag[:40]!r}")
             return decoder(payload, depth + 1, budget)
-        return {_expect(key, str, "a dict key"): decode(item, depth + 1, budget) for key, item in data.items()}
+        for key, item in data.items():  # replacing values (not keys) is safe while iterating
+            data[_expect(key, str, "a dict key")] = decode(item, depth + 1, budget)
+        return data
     raise ProtocolError(f"unexpected JSON value of type {type(data).__name__}")
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import sys
 import time
 import tracemalloc
@@ -181,3 +182,52 @@ def test_huge_ints_are_refused_even_where_the_interpreter_allows_them():
         assert_refused(b"[" + b"9" * 2_000_000 + b"]", "digits is too long")
     finally:
         sys.set_int_max_str_digits(previous)
+
+
+# ---------------------------------------------------------------- cost per byte
+
+def mixed_message(copies: int) -> bytes:
+    """A message holding every tag, nesting just under MAX_DEPTH, big ints and arrays of every
+    kind that travels (sets with MAX_SHARED_HASH keys of one hash included), `copies` times."""
+    deep = 0
+    for _ in range(protocol.MAX_DEPTH - 5):
+        deep = [deep]
+    block = [
+        protocol.encode(value) for value in (
+            (1, "two", 3.0), {"a": [1, 2], "b": None}, {(1, 2): "x", 3: (4,)}, frozenset({"f"}), 2 - 1j, b"bytes",
+            protocol.Opaque("m.C", "<C>"), protocol.Table({"s": ["a", "b"]}), np.int64(7), np.float32(0.5),
+            np.arange(12, dtype=np.int32).reshape(3, 4), np.array([1.0, np.nan, np.inf]), np.array(["ab", "c"]),
+            np.array([1 + 2j]), np.array([(1, 2), None], dtype=object), np.zeros((2, 0)), math.nan, 10**4000,
+        )
+    ] + [deep, {"$set": colliding("int", protocol.MAX_SHARED_HASH)}, [[]] * 50, [{}] * 50]
+    return line_of(block * copies)
+
+
+@pytest.mark.timeout(120)
+def test_the_cost_per_byte_stays_flat_from_small_to_large_messages():
+    """A message 100 times larger (about 6 MB) costs at most about 100 times more CPU (the cost
+    per byte may vary by 3x), and its decoding peaks at under 32 bytes of memory per byte."""
+    small, large = mixed_message(10), mixed_message(1000)
+    assert len(large) < protocol.MAX_MESSAGE_BYTES
+    repeats = 30
+    started = time.process_time()
+    for _ in range(repeats):
+        protocol.loads(small)
+    per_byte_small = (time.process_time() - started) / repeats / len(small)
+    outcome, seconds, peak = measured_loads(large)
+    assert not isinstance(outcome, ProtocolError), outcome
+    started = time.process_time()
+    protocol.loads(large)
+    per_byte_large = (time.process_time() - started) / len(large)
+    assert per_byte_large < 3 * per_byte_small, (per_byte_small, per_byte_large)
+    assert peak < 32 * len(large), f"{peak / len(large):.1f} bytes per byte"
+
+
+@pytest.mark.parametrize("unit", [b"[],", b"{},", b'{"$set":[]},', b'{"$tuple":[]},'])
+def test_the_costliest_small_elements_peak_under_32_bytes_per_byte(unit):
+    """A message that is nothing but tiny containers (the most Python objects per byte) decodes
+    with a peak of under 32 bytes of memory per byte of the message (it was up to 48)."""
+    line = b"[" + (unit * 100_000)[:-1] + b"]"
+    outcome, seconds, peak = measured_loads(line)
+    assert len(outcome) == 100_000
+    assert peak < 32 * len(line), f"{peak / len(line):.1f} bytes per byte"
