@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import random
 import sys
 import time
 import tracemalloc
@@ -19,8 +20,9 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from autograder import protocol
+from autograder import protocol, sandbox
 from autograder.protocol import ProtocolError
+from autograder.sandbox import Limits, Worker
 
 MODULUS = sys.hash_info.modulus  # i * MODULUS hashes to 0 for every int i
 MiB = 1024 * 1024
@@ -231,3 +233,69 @@ def test_the_costliest_small_elements_peak_under_32_bytes_per_byte(unit):
     outcome, seconds, peak = measured_loads(line)
     assert len(outcome) == 100_000
     assert peak < 32 * len(line), f"{peak / len(line):.1f} bytes per byte"
+
+
+# ---------------------------------------------------------------- through a real worker
+
+# Student code that finds the worker's own Server object and writes a line of its
+# choosing on the reply pipe, in place of the reply: a $set of keys that all hash alike.
+REPLY_FORGER = f'''
+import gc, os
+
+def forge(count):
+    server = next(o for o in gc.get_objects() if type(o).__name__ == "Server" and hasattr(o, "reply_fd"))
+    keys = ",".join(str(i * {MODULUS}) for i in range(1, count + 1))
+    view = memoryview(('{{"id":1,"ok":{{"$set":[' + keys + ']}}}}\\n').encode())
+    while view:
+        view = view[os.write(server.reply_fd, view):]
+    return None
+'''
+
+
+@pytest.mark.timeout(120)
+def test_a_forged_reply_of_keys_that_hash_alike_costs_the_grader_no_time():
+    """A worker whose student code writes 80,000 keys of one hash (2 MB) on the reply pipe: the
+    grader refuses the reply as malformed within seconds (the old decoder took half a minute)."""
+    with Worker(Limits(setup_seconds=30), preload=()) as forger:
+        assert forger.start([REPLY_FORGER]).cell_errors == []
+        started = time.monotonic()
+        with pytest.raises(sandbox.ProtocolError, match="share a hash value") as caught:
+            forger.request({"op": "function", "name": "forge", "args": [80_000], "kwargs": {}}, 30)
+        assert time.monotonic() - started < 5.0
+        assert caught.value.status == "error"
+
+
+# ---------------------------------------------------------------- nothing but ProtocolError
+
+def test_mangled_messages_raise_only_protocol_errors():
+    """Thousands of random mutations of valid messages: each decodes or raises ProtocolError, never
+    another exception the grader would not expect from a reply."""
+    rng = random.Random(13)
+    atoms = [0, -1, 1.5, "", "x", True, None, [], {}, 2**70, "U0", "<U250000000", "c32", "0:u7|", [0], [[1]],
+             [-1], [10**20], [0, 10**7], {"$float": "nan"}, "$set", "dtype", "shape", "data"]
+    tags = ["$tuple", "$set", "$map", "$ndarray", "$scalar", "$complex", "$bytes", "$opaque", "$table", "$float"]
+    values = [(1, (2,)), {(1, 2): 3}, {1, 2}, 2 - 3j, b"\x00", np.int64(7), np.arange(6).reshape(2, 3),
+              np.array(["ab", "c"]), np.array([(1, 2), None], dtype=object), protocol.Opaque("m.C", "<C>"),
+              protocol.Table({"s": ["a"]}), np.zeros((2, 0)), np.array([1.0, np.nan])]
+
+    def mutate(node):
+        if isinstance(node, list) and node and rng.random() < 0.7:
+            index = rng.randrange(len(node))
+            node[index] = mutate(node[index])
+            return node
+        if isinstance(node, dict) and node and rng.random() < 0.7:
+            key = rng.choice(list(node))
+            node[key if rng.random() < 0.7 else rng.choice(["dtype", "shape", "data", "x"])] = mutate(node.pop(key))
+            return node
+        if rng.random() < 0.8:
+            return copy.deepcopy(rng.choice(atoms))
+        return {rng.choice(tags): copy.deepcopy(rng.choice(atoms))}
+
+    for _ in range(3000):
+        node = json.loads(protocol.dumps(rng.choice(values)))
+        for _ in range(rng.randint(1, 4)):
+            node = mutate(node)
+        try:
+            protocol.loads(line_of(node))
+        except ProtocolError:
+            pass
