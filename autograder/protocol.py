@@ -34,6 +34,7 @@ one copy of the encoding.
 """
 
 import base64
+import itertools
 import json
 import math
 import sys
@@ -329,7 +330,10 @@ def loads(line):
         raise
     except (ValueError, RecursionError) as error:  # JSONDecodeError, bad UTF-8, an int too long
         raise ProtocolError(f"not a JSON line: {error}"[:300]) from None
-    return decode(data, 0, _Budget(len(line)))
+    try:
+        return decode(data, 0, _Budget(len(line)))
+    except RecursionError:  # only when loads itself is called from very deep in the stack
+        raise ProtocolError("the message is nested too deeply to decode here") from None
 
 
 def _reject_constant(name):
@@ -405,12 +409,12 @@ def _has_keys(payload, keys):
     return isinstance(payload, dict) and payload.keys() == keys
 
 
-def _distinct(pairs, what):
-    """A dict of the (key, value) `pairs`, the last value of a key kept; ProtocolError for
-    an unhashable key or when more than MAX_SHARED_HASH distinct keys share one hash value
-    (each new key is compared with at most that many: linear time)."""
+def _distinct(keys, values, what):
+    """A dict of each of `keys` to the value beside it in `values`, the last value of a key
+    kept; ProtocolError for an unhashable key or when more than MAX_SHARED_HASH distinct
+    keys share one hash value (each new key is compared with at most that many: linear time)."""
     result, shared = {}, {}
-    for key, value in pairs:
+    for key, value in zip(keys, values):
         try:
             digest = hash(key) % _HASH_MODULUS  # an int below the modulus: its own hash, so `shared` is fast
         except TypeError:
@@ -440,38 +444,47 @@ def _real(data, what):
     return float(_expect(data, (int, float), what))
 
 
-def _decode_tuple(payload, depth, budget):
-    return tuple(decode(item, depth, budget) for item in _expect(payload, list, "$tuple"))
+# The decoders of containers call `decode` from a plain loop, so that each level of
+# nesting takes three Python frames and MAX_DEPTH levels stay far from the recursion limit.
+
+def _decoded_items(payload, depth, budget, what):
+    """The list payload of `what` with each item decoded (in place)."""
+    items = _expect(payload, list, what)
+    for index, item in enumerate(items):
+        items[index] = decode(item, depth, budget)
+    return items
 
 
-def _pairs(payload, depth, budget, what):
-    """The decoded (key, value) pairs of a $map or $table payload, one at a time."""
+def _decoded_pairs(payload, depth, budget, what):
+    """The decoded keys and the decoded values (two lists) of a $map or $table payload."""
+    keys, values = [], []
     for pair in _expect(payload, list, what):
         if not isinstance(pair, list) or len(pair) != 2:
             raise ProtocolError(f"each {what} entry must be a [key, value] pair")
-        yield decode(pair[0], depth, budget), decode(pair[1], depth, budget)
+        keys.append(decode(pair[0], depth, budget))
+        values.append(decode(pair[1], depth, budget))
+    return keys, values
+
+
+def _decode_tuple(payload, depth, budget):
+    return tuple(_decoded_items(payload, depth, budget, "$tuple"))
 
 
 def _decode_map(payload, depth, budget):
-    return _distinct(_pairs(payload, depth, budget, "$map"), "$map key")
+    return _distinct(*_decoded_pairs(payload, depth, budget, "$map"), "$map key")
 
 
 def _decode_table(payload, depth, budget):
-    return Table(_distinct(_pairs(payload, depth, budget, "$table"), "$table key"))
-
-
-def _items(payload, depth, budget, what):
-    """The decoded items of a $set or $frozenset payload, as keys of a dict."""
-    items = (decode(item, depth, budget) for item in _expect(payload, list, what))
-    return _distinct(((item, None) for item in items), f"{what} item")
+    return Table(_distinct(*_decoded_pairs(payload, depth, budget, "$table"), "$table key"))
 
 
 def _decode_set(payload, depth, budget):
-    return set(_items(payload, depth, budget, "$set"))
+    return set(_distinct(_decoded_items(payload, depth, budget, "$set"), itertools.repeat(None), "$set item"))
 
 
 def _decode_frozenset(payload, depth, budget):
-    return frozenset(_items(payload, depth, budget, "$frozenset"))
+    items = _decoded_items(payload, depth, budget, "$frozenset")
+    return frozenset(_distinct(items, itertools.repeat(None), "$frozenset item"))
 
 
 def _decode_complex(payload, depth, budget):

@@ -299,3 +299,29 @@ def test_mangled_messages_raise_only_protocol_errors():
             protocol.loads(line_of(node))
         except ProtocolError:
             pass
+
+
+def nested(tag: str, levels: int):
+    """`levels` containers of kind `tag`, each holding the next (a frozenset of a frozenset ...,
+    a map whose value is a map ...)."""
+    value = 0
+    for _ in range(levels):
+        value = {tag: [value] if tag != "$map" else [[0, value]]}
+    return value
+
+
+def from_deep_in_the_stack(frames: int, function):
+    """`function()` called `frames` Python frames deeper than here."""
+    return function() if frames == 0 else from_deep_in_the_stack(frames - 1, function)
+
+
+@pytest.mark.parametrize("tag", ["$frozenset", "$tuple", "$map"])
+@pytest.mark.parametrize("frames", [0, 300, 600, 900])
+def test_nesting_never_escapes_as_a_recursion_error(tag, frames):
+    """Nesting just under MAX_DEPTH decodes wherever the caller stands in the stack (or, very deep,
+    raises ProtocolError): never a RecursionError, which the grader does not expect from a reply."""
+    line = line_of(nested(tag, protocol.MAX_DEPTH - 1))
+    try:
+        from_deep_in_the_stack(frames, lambda: protocol.loads(line))
+    except ProtocolError:
+        assert frames >= 600
