@@ -441,7 +441,10 @@ def _real(data, what):
     """A real number: a JSON number or a tagged non-finite float."""
     if isinstance(data, dict) and len(data) == 1 and "$float" in data:
         return _decode_float(data["$float"], 0, None)
-    return float(_expect(data, (int, float), what))
+    try:
+        return float(_expect(data, (int, float), what))
+    except OverflowError:  # an int past the largest float
+        raise ProtocolError(f"{what} is too large for a float") from None
 
 
 # The decoders of containers call `decode` from a plain loop, so that each level of

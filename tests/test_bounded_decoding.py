@@ -171,6 +171,17 @@ def test_dtype_names_numpy_chokes_on_are_a_protocol_error(name):
         protocol.loads(line_of({"$ndarray": {"dtype": name, "shape": [], "data": 0}}))
 
 
+@pytest.mark.parametrize("value", [
+    {"$complex": [10**400, 0]},
+    {"$scalar": {"dtype": "float32", "value": 10**400}},
+    {"$ndarray": {"dtype": "float64", "shape": [1], "data": [-(10**400)]}},
+])
+def test_ints_too_large_for_a_float_are_a_protocol_error(value):
+    """An int where a float belongs raised OverflowError once past the largest float."""
+    with pytest.raises(ProtocolError, match="too large for a float"):
+        protocol.loads(line_of(value))
+
+
 # ---------------------------------------------------------------- ints and the interpreter's limit
 
 @pytest.mark.timeout(60)
@@ -268,10 +279,10 @@ def test_a_forged_reply_of_keys_that_hash_alike_costs_the_grader_no_time():
 # ---------------------------------------------------------------- nothing but ProtocolError
 
 def test_mangled_messages_raise_only_protocol_errors():
-    """Thousands of random mutations of valid messages: each decodes or raises ProtocolError, never
+    """20,000 random mutations of valid messages: each decodes or raises ProtocolError, never
     another exception the grader would not expect from a reply."""
     rng = random.Random(13)
-    atoms = [0, -1, 1.5, "", "x", True, None, [], {}, 2**70, "U0", "<U250000000", "c32", "0:u7|", [0], [[1]],
+    atoms = [0, -1, 1.5, "", "x", True, None, [], {}, 2**70, 10**400, "U0", "<U250000000", "c32", "0:u7|", [0], [[1]],
              [-1], [10**20], [0, 10**7], {"$float": "nan"}, "$set", "dtype", "shape", "data"]
     tags = ["$tuple", "$set", "$map", "$ndarray", "$scalar", "$complex", "$bytes", "$opaque", "$table", "$float"]
     values = [(1, (2,)), {(1, 2): 3}, {1, 2}, 2 - 3j, b"\x00", np.int64(7), np.arange(6).reshape(2, 3),
@@ -291,7 +302,7 @@ def test_mangled_messages_raise_only_protocol_errors():
             return copy.deepcopy(rng.choice(atoms))
         return {rng.choice(tags): copy.deepcopy(rng.choice(atoms))}
 
-    for _ in range(3000):
+    for _ in range(20_000):
         node = json.loads(protocol.dumps(rng.choice(values)))
         for _ in range(rng.randint(1, 4)):
             node = mutate(node)
