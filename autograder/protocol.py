@@ -591,12 +591,18 @@ def _to_array(numpy, elements, dtype):
 
 
 def _flatten(data, shape, axis, out):
-    """Append the elements of nested lists `data` to `out`, checking they have exactly `shape[axis:]`."""
+    """Move the elements of nested lists `data` to the end of `out`, checking they have
+    exactly `shape[axis:]`. The innermost lists are left empty, so that `out` alone holds
+    the elements and each is freed when its decoded value replaces it."""
     if axis == len(shape):
         out.append(data)
         return
     if not isinstance(data, list) or len(data) != shape[axis]:
         raise ProtocolError("the array data does not have the shape it claims")
+    if axis == len(shape) - 1:
+        out.extend(data)
+        data.clear()
+        return
     for item in data:
         _flatten(item, shape, axis + 1, out)
 

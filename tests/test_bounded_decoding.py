@@ -246,6 +246,18 @@ def test_the_costliest_small_elements_peak_under_32_bytes_per_byte(unit):
     assert peak < 32 * len(line), f"{peak / len(line):.1f} bytes per byte"
 
 
+@pytest.mark.parametrize("element", [[], {"$set": []}, {"$tuple": [[]]}])
+def test_object_arrays_of_tiny_containers_peak_under_32_bytes_per_byte(element):
+    """The elements of an object array are decoded one by one, each freeing the parsed form it
+    replaces: 100,000 tiny containers peak under 32 bytes per byte besides the array itself
+    (the parsed and the decoded elements were both held: 39 bytes per byte for empty sets)."""
+    data = [copy.deepcopy(element) for _ in range(100_000)]
+    line = line_of({"$ndarray": {"dtype": "O", "shape": [len(data)], "data": data}})
+    outcome, seconds, peak = measured_loads(line)
+    assert outcome.shape == (100_000,)
+    assert peak < 32 * len(line) + outcome.nbytes, f"{(peak - outcome.nbytes) / len(line):.1f} bytes per byte"
+
+
 # ---------------------------------------------------------------- through a real worker
 
 # Student code that finds the worker's own Server object and writes a line of its
