@@ -3,8 +3,10 @@
 Each hostile submission here attacks a different part of the grader, as a motivated
 student would: it forges the worker's replies, walks the machine for a copy of the
 solution, is a link to the solution, holds text the feedback writer cannot encode, is a
-notebook nested far deeper than any, forges its own program report, spins up CPU hogs
-that try to leave their CPU, or fills the worker's memory from several processes. They
+notebook nested far deeper than any, forges its own program report, answers with keys
+built to hash alike, holds thousands of magic-looking lines for the grader to read,
+spins up CPU hogs that try to leave their CPU, or fills the worker's memory from
+several processes. They
 sit between correct submissions (one saved with 20 MB of outputs), graded on two
 grading processes. The run must complete with exit status 0, give every correct
 submission full marks and every attack nothing it attacked, name the link among the
@@ -33,7 +35,8 @@ from notebook_edits import Submission, add_code_cell, write_submission
 from ps1_submissions import ALL_PARTS, ASSIGNMENT
 from test_allowlist import SOLUTION_WALKER
 from test_cli import process_tree, still_running
-from test_never_stop import BAD, write_bad
+from test_ipython_syntax import magic_lines_in_brackets
+from test_never_stop import ALL_ERROR, ALL_PASSED, BAD, write_bad
 
 pytestmark = pytest.mark.timeout(400)
 
@@ -51,6 +54,17 @@ for _ in range(4):
             pass
         while True:
             pass
+'''
+
+# Writes, in place of the reply to the program, a set of 80,000 ints that hash alike.
+HASH_FLOOD = f'''import gc
+import os
+
+server = next(o for o in gc.get_objects() if type(o).__name__ == "Server" and hasattr(o, "reply_fd"))
+keys = ",".join(str(i * {sys.hash_info.modulus}) for i in range(1, 80_001))
+line = memoryview(('{{"id":1,"ok":{{"$set":[' + keys + ']}}}}\\n').encode())
+while line:
+    line = line[os.write(server.reply_fd, line):]
 '''
 
 # Forked processes that each hold 900 MiB, more than the worker's 2 GiB together.
@@ -85,6 +99,10 @@ HOSTILE = {
     "surrogate_in_a_message": (BAD["surrogate_in_a_message"][0], BAD["surrogate_in_a_message"][1]),
     "json_nested_100000_deep": (BAD["json_nested_100000_deep"][0], BAD["json_nested_100000_deep"][1]),
     "forged_report": (BAD["forged_report_index_negative"][0], BAD["forged_report_index_negative"][1]),
+    "keys_that_hash_alike": (Submission("collide", edits=[add_code_cell("imports", HASH_FLOOD)]), ALL_ERROR),
+    # Quadratic to strip once (8,000 lines: a quarter of an hour); the solution around it earns its marks.
+    "magic_lines_in_brackets": (Submission("magics", edits=[add_code_cell("imports", magic_lines_in_brackets(8000))]),
+                                ALL_PASSED),
 }
 # Its own result, whatever the kernel's out-of-memory killer picks; the others' are untouched.
 MEMORY = Submission("memory", edits=[add_code_cell("imports", MEMORY_FROM_CHILDREN)])
@@ -108,15 +126,15 @@ def class_run(tmp_path_factory):
     planted.chmod(0o755)
     shutil.copytree(config.SOLUTIONS_DIR, planted / "solutions")
     solution = config.source_notebook(ASSIGNMENT).read_bytes()
-    correct = ["c00", "c02_saved_with_outputs", "c04", "c06", "c08", "c10", "c12", "c14", "c16"]
+    correct = ["c00", "c02_saved_with_outputs", *(f"c{2 * n:02d}" for n in range(2, 11))]
     for student in correct:
         (submissions / f"{student}.ipynb").write_bytes(solution)
     (submissions / "c02_saved_with_outputs.ipynb").write_bytes(with_outputs(solution, 20))
     hostile = {name: f"h{2 * number + 1:02d}_{name}" for number, name in enumerate(HOSTILE)}
     for name, student in hostile.items():
         write_bad(HOSTILE[name][0], submissions / f"{student}.ipynb", root / "work")
-    write_bad(MEMORY, submissions / "h13_memory.ipynb", root / "work")
-    (submissions / "h15_link.ipynb").symlink_to(config.source_notebook(ASSIGNMENT))
+    write_bad(MEMORY, submissions / "h17_memory.ipynb", root / "work")
+    (submissions / "h19_link.ipynb").symlink_to(config.source_notebook(ASSIGNMENT))
     course = root / "course"
     process = subprocess.Popen([sys.executable, "-m", "autograder", "grade", ASSIGNMENT, str(submissions),
                                 "--course", str(course), "--workers", "2", "--json", str(root / "scores.json")],
@@ -156,16 +174,16 @@ def test_every_attack_gets_nothing_it_attacked(class_run):
             assert students[student]["score"] == 0 and "passed" not in statuses.values(), (name, statuses)
         else:
             assert statuses == verdict, (name, statuses)
-    assert "h13_memory" in students  # graded, whatever its verdict
+    assert "h17_memory" in students  # graded, whatever its verdict
 
 
 def test_the_linked_notebook_is_named_among_those_not_graded(class_run):
     """A submission that is a link to the solution is not graded, and the summary says why."""
     not_graded = class_run.scores["not_graded"]
-    assert "h15_link" not in class_run.scores["students"]
-    assert any("h15_link" in json.dumps(entry) and "link" in json.dumps(entry).lower() for entry in not_graded), \
+    assert "h19_link" not in class_run.scores["students"]
+    assert any("h19_link" in json.dumps(entry) and "link" in json.dumps(entry).lower() for entry in not_graded), \
         not_graded
-    assert "h15_link" in class_run.stdout
+    assert "h19_link" in class_run.stdout
 
 
 def test_no_process_of_the_run_is_left_behind(class_run):
