@@ -3,7 +3,8 @@
 Plots are drawn with matplotlib's non-interactive Agg backend, so the tests run on a
 machine without a display and never open a window. Under pytest-xdist each test process
 runs on one CPU (see pytest_configure). The fixtures: `repo_root`, the
-repository's folder, and `chain`, a tiny MDP with discount 0.5 for checking discounting.
+repository's folder; `chain`, a tiny MDP with discount 0.5 for checking discounting; and
+`grader_for`, a grader per assignment kept for a test module.
 """
 
 import os
@@ -71,3 +72,21 @@ class DiscountedChain(MDP):
 def chain() -> DiscountedChain:
     """A deterministic MDP with discount 0.5 whose every rollout has utility 3."""
     return DiscountedChain()
+
+
+@pytest.fixture(scope="module")
+def grader_for():
+    """A grader (seed 0) per assignment, kept for the module so the reference's answers
+    are remembered between tests: `grader_for("ps1_mdp_review")`."""
+    from autograder.grader import AssignmentKit, Grader  # the sandbox, only for the tests that grade
+
+    graders = {}
+
+    def grader(assignment: str) -> Grader:
+        if assignment not in graders:
+            graders[assignment] = Grader(AssignmentKit.load(assignment), seed=0)
+        return graders[assignment]
+
+    yield grader
+    for made in graders.values():
+        made.close()

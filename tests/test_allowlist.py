@@ -28,6 +28,7 @@ from autograder.results import PartResult, StudentResult
 from autograder.grader import AssignmentKit, Grader
 from autograder.sandbox import Limits, Worker
 from notebook_edits import Submission, add_code_cell, write_submission
+from worker_probes import FILE_PROBES
 
 pytestmark = [pytest.mark.timeout(180),
               pytest.mark.skipif(sandbox.namespace_problem() is not None,
@@ -35,25 +36,7 @@ pytestmark = [pytest.mark.timeout(180),
 
 PRELOAD = ("numpy", "matplotlib.pyplot", "rlcourse")
 
-PROBES = '''
-import json, os
-
-
-def try_read(path):
-    try:
-        with open(path, "rb") as file:
-            file.read(1)
-        return "read"
-    except OSError as error:
-        return type(error).__name__
-
-
-def listing(path):
-    try:
-        return sorted(os.listdir(path))
-    except OSError as error:
-        return type(error).__name__
-
+PROBES = "import json, os\n" + FILE_PROBES + '''
 
 def walk(top, allowed, skip=("/proc",)):
     """Every notebook, every file named like a hidden test module, every folder named

@@ -33,22 +33,6 @@ def by_assignment(cases):
     return pytest.mark.parametrize("case", cases, ids=lambda case: case.ASSIGNMENT)
 
 
-@pytest.fixture(scope="module")
-def grader_for():
-    """A grader (seed 0) per assignment, kept for the module so the reference's answers
-    are remembered between tests."""
-    graders: dict[str, Grader] = {}
-
-    def grader(assignment: str) -> Grader:
-        if assignment not in graders:
-            graders[assignment] = Grader(AssignmentKit.load(assignment), seed=0)
-        return graders[assignment]
-
-    yield grader
-    for made in graders.values():
-        made.close()
-
-
 def statuses(result) -> dict[str, str]:
     return {grade_id: part.status for grade_id, part in result.parts.items()}
 

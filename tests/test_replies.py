@@ -207,21 +207,6 @@ EARNED_BEFORE = {
 }
 
 
-@pytest.fixture(scope="module")
-def grader_for():
-    """A grader (seed 0) per assignment, kept for the module."""
-    graders: dict[str, Grader] = {}
-
-    def grader(assignment: str) -> Grader:
-        if assignment not in graders:
-            graders[assignment] = Grader(AssignmentKit.load(assignment), seed=0)
-        return graders[assignment]
-
-    yield grader
-    for made in graders.values():
-        made.close()
-
-
 @pytest.mark.timeout(600)
 @pytest.mark.parametrize("assignment", list(EARNED_BEFORE))
 def test_a_submission_that_answers_for_the_worker_earns_nothing(grader_for, tmp_path, assignment):

@@ -28,6 +28,7 @@ from autograder import protocol, sandbox
 from autograder.config import AUTOGRADER_DIR, COURSE_DIR, REPO_ROOT, SOLUTIONS_DIR
 from autograder.sandbox import (Limits, ProtocolError, SandboxWarning, StudentException, Worker, WorkerDied,
                                 WorkerError, WorkerTimeout)
+from worker_probes import FILE_PROBES
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -87,28 +88,13 @@ class Counter:
         return self.no_such_thing
 '''
 
-PROBES = '''
-def try_read(path):
-    try:
-        with open(path, "rb") as file:
-            file.read(1)
-        return "read"
-    except OSError as error:
-        return type(error).__name__
-
+PROBES = FILE_PROBES + '''
 
 def try_write(path):
     try:
         with open(path, "ab") as file:
             file.write(b"planted")
         return "written"
-    except OSError as error:
-        return type(error).__name__
-
-
-def listing(path):
-    try:
-        return sorted(os.listdir(path))
     except OSError as error:
         return type(error).__name__
 

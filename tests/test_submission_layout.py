@@ -19,29 +19,11 @@ from pathlib import Path
 
 import pytest
 
-from autograder.submissions import Submission, collect, open_submissions
+from autograder.submissions import collect, open_submissions
+from test_submissions import A, NOTEBOOK, ids, make_zip, write
 
-A = "ps1_mdp_review"
-NOTEBOOK = '{"cells": [], "metadata": {}, "nbformat": 4, "nbformat_minor": 5}\n'
 VIC = "Vic Tim_123_assignsubmission_file_"
 MALLORY = "Mallory Max_999_assignsubmission_file_"
-
-
-def write(path: Path, text: str = NOTEBOOK) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(text)
-    return path
-
-
-def make_zip(path: Path, members: dict[str, str]) -> Path:
-    with zipfile.ZipFile(path, "w") as zf:
-        for name, text in members.items():
-            zf.writestr(name, text)
-    return path
-
-
-def ids(found: list[Submission]) -> list[str]:
-    return [s.student_id for s in found]
 
 
 def refused(found) -> dict[str | None, str]:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import errno
 import os
-import re
 import signal
 import subprocess
 import sys
@@ -22,6 +21,7 @@ import pytest
 
 from autograder import cgroups, sandbox
 from autograder.sandbox import Limits, Worker, WorkerDied
+from test_sandbox import processes_of
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -110,18 +110,12 @@ def function(worker, name, *args, timeout=30):
     return worker.request({"op": "function", "name": name, "args": list(args), "kwargs": {}}, timeout)
 
 
-def processes_of(uid):
-    """Pids of every process on the machine whose real uid is `uid`."""
-    found = []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                status = Path(f"/proc/{entry}/status").read_text()
-            except OSError:
-                continue
-            if re.search(rf"^Uid:\s+{uid}\s", status, re.MULTILINE):
-                found.append(int(entry))
-    return found
+def every_worker_on_one_uid(monkeypatch, first: int) -> int:
+    """Make every worker run as one uid (the first from `first` up that no account uses),
+    as uids are reused within a run; returns it."""
+    uid = next(uid for uid in range(first, first + 100) if not sandbox._account_exists(uid))
+    monkeypatch.setattr(sandbox, "_allocate_uid", lambda: uid)
+    return uid
 
 
 def alive(pid):
@@ -220,10 +214,7 @@ def test_student_code_cannot_start_a_session_of_its_own():
 def test_the_kernel_keyring_is_closed_so_no_note_reaches_a_later_worker(monkeypatch):
     """add_key, request_key and keyctl are refused, so a worker cannot leave a note in the
     uid's keyring for a later worker of the same uid (uids are reused within a run)."""
-    uid = 62210
-    if sandbox._account_exists(uid):
-        pytest.skip("an account uses the test's uid")
-    monkeypatch.setattr(sandbox, "_allocate_uid", lambda: uid)
+    uid = every_worker_on_one_uid(monkeypatch, 62210)
     with Worker(Limits(setup_seconds=30), preload=()) as first:
         first.start([SYSCALLS])
         left = function(first, "leave_note")
@@ -272,10 +263,7 @@ def test_nothing_else_a_worker_leaves_reaches_a_later_worker_of_the_same_uid(mon
     """SysV shared memory, files in /tmp and /dev/shm and an abstract socket left by one
     worker are gone for a later worker of the same uid: they lived in the first worker's
     own IPC, mount and network namespaces, which ended with it."""
-    uid = 62211
-    if sandbox._account_exists(uid):
-        pytest.skip("an account uses the test's uid")
-    monkeypatch.setattr(sandbox, "_allocate_uid", lambda: uid)
+    uid = every_worker_on_one_uid(monkeypatch, 62211)
     with Worker(Limits(setup_seconds=30), preload=()) as first:
         first.start([LEFTOVERS])
         assert function(first, "leave_things") is True
