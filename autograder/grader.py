@@ -16,10 +16,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from . import config, protocol
-from .bounds import MESSAGE_CHARS, OUTPUT_CHARS, clean_text
+from .bounds import OUTPUT_CHARS
 from .hidden.common import Failed, Part
 from .notebook import Assignment, Program, SubmissionError, build_program, build_reference, load_assignment
-from .results import PartResult, StudentResult
+from .results import PartResult, StudentResult, ungraded
 from .sandbox import Limits, SandboxError, StudentException, Worker, WorkerError, WorkerTimeout, on_cpus
 from .session import WorkerSession
 from .worker_copy import worker_files
@@ -110,14 +110,14 @@ class Grader:
             raise GraderError(f"the sandbox could not start a worker: {error}") from error
         return worker
 
-    def _start(self, program: Program, name: str, notebook: Path | None = None) -> tuple[Worker, object]:
-        """A worker running `program`. A student worker is the spare launched earlier
-        (its libraries are imported by now), and a new spare is launched in its place."""
+    def _start(self, program: Program, name: str, files: dict[str, bytes] | None = None) -> tuple[Worker, object]:
+        """A worker running `program`, with `files` in its working folder. A student worker
+        is the spare launched earlier (its libraries are imported by now), and a new spare
+        is launched in its place."""
         if name == "student":
             worker, self._spare = self._spare or self._launch(name), self._launch(name)
         else:
             worker = self._launch(name)
-        files = worker_files(notebook)  # the notebook without its outputs, bounded in size
         self._starting = worker  # so that stop() ends it even while its program runs
         try:
             self._check_not_stopped()
@@ -193,18 +193,20 @@ class Grader:
                 self._check_not_stopped()  # a grading cut short by stop() is abandoned, not scored
                 print(f"warning: grading {student_id} failed in the grader; the submission is scored as an "
                       f"error:\n{traceback.format_exc()}", file=sys.stderr)
-                return _ungraded(StudentResult(student_id), chosen,
-                                 f"the grader could not grade this submission ({type(error).__name__}: {error}); "
-                                 "your instructor can see why")
+                return ungraded(student_id, {part.grade_id: part.points for part in chosen},
+                                f"the grader could not grade this submission ({type(error).__name__}: {error}); "
+                                "your instructor can see why")
 
     def _grade(self, student_id: str, notebook: Path, chosen) -> StudentResult:
         result = StudentResult(student_id)
         try:
             program = build_program(self.kit.assignment, notebook)
         except SubmissionError as error:
-            return _ungraded(result, chosen, f"the submission could not be read: {error}")
+            return ungraded(student_id, {part.grade_id: part.points for part in chosen},
+                            f"the submission could not be read: {error}")
         for note in program.notes:
             result.add_note(note)
+        files = worker_files(notebook)  # the notebook without its outputs, bounded: once, for every worker
 
         worker = None
         failure = None  # why the student's program could not be run, once it could not
@@ -223,7 +225,7 @@ class Grader:
                     # costing the setup time once per part.
                     if worker is not None:
                         worker.close()
-                    worker, failure = self._start_student(program, notebook, result)
+                    worker, failure = self._start_student(program, files, result)
                     self._current = worker
                 if failure is not None:
                     result.parts[part.grade_id] = failure.scored(part)
@@ -237,11 +239,11 @@ class Grader:
             self._current = None
         return result
 
-    def _start_student(self, program: Program, notebook: Path, result: StudentResult):
-        """Start a worker on the student's program; on failure return the verdict
-        that every part run in it gets."""
+    def _start_student(self, program: Program, files: dict[str, bytes], result: StudentResult):
+        """Start a worker on the student's program, with `files`; on failure return the
+        verdict that every part run in it gets."""
         try:
-            worker, report = self._start(program, "student", notebook)
+            worker, report = self._start(program, "student", files)
         except WorkerError as error:
             status = error.status if error.status in ("timeout", "memory") else "error"
             hint = " (an endless loop, or very slow code, outside any function?)" if status == "timeout" else ""
@@ -311,15 +313,6 @@ class Grader:
         output = worker.output()
         if output.strip():
             result.add_note(f"Your code printed:\n{output}", chars=OUTPUT_CHARS, always=True)
-
-
-def _ungraded(result: StudentResult, chosen, reason: str) -> StudentResult:
-    """`result` for a submission that could not be graded at all: each chosen part an
-    error for `reason`, which is also the result's failure."""
-    for part in chosen:
-        result.parts[part.grade_id] = PartResult(part.grade_id, 0.0, part.points, "error", reason)
-    result.failure = clean_text(reason, MESSAGE_CHARS)
-    return result
 
 
 def _worker_failure_behind(error: BaseException, reference: WorkerSession) -> WorkerError | None:

@@ -38,7 +38,7 @@ from typing import Iterable, Iterator
 
 from . import sandbox
 from .grader import AssignmentKit, Grader, GraderError
-from .results import PartResult, StudentResult
+from .results import StudentResult, ungraded
 
 # How long a grading process may take to close its workers once told to stop.
 STOP_SECONDS = 15.0
@@ -144,10 +144,8 @@ def _send_result(connection: Connection, position: int, student_id: str, result:
               file=sys.stderr)
         reason = (f"the grader could not record this submission's result ({type(error).__name__}); your "
                   "instructor can see why")
-        failed = StudentResult(student_id, failure=reason)
-        for grade_id, part in result.parts.items():
-            failed.parts[grade_id] = PartResult(grade_id, 0.0, part.max_score, "error", reason)
-        connection.send(("result", position, failed))
+        points = {grade_id: part.max_score for grade_id, part in result.parts.items()}
+        connection.send(("result", position, ungraded(student_id, points, reason)))
 
 
 class GradingPool:

@@ -109,6 +109,15 @@ class StudentResult:
         }
 
 
+def ungraded(student_id: str, points: dict[str, float], reason: str) -> StudentResult:
+    """The result of a submission that could not be graded at all: every part of
+    `points` (grade_id -> its points) an error for `reason`, which is also the failure."""
+    result = StudentResult(student_id, failure=reason)
+    for grade_id, max_score in points.items():
+        result.parts[grade_id] = PartResult(grade_id, 0.0, max_score, "error", reason)
+    return result
+
+
 def report_json(assignment: str, results: list[StudentResult]) -> dict:
     """The document `--json` writes: {"assignment": ..., "students": {id: ...}}."""
     return {"assignment": assignment, "students": {r.student_id: r.to_json() for r in results}}
