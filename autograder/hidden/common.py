@@ -82,11 +82,9 @@ def binomial_bounds(n: int, p: float, false_alarm: float = FREQUENCY_FALSE_ALARM
 
 
 def expect_frequency(chosen: list, asked: int, action, p: float, message: Callable[[int, int, int], str]) -> None:
-    """Fail the part unless `chosen` holds the `asked` samples the test asked for (asked >= 1)
-    and `action` occurs in them as often as a Binomial(asked, p) count may (see
-    binomial_bounds); `message(count, lo, hi)` says what was seen."""
-    if asked < 1:
-        raise ValueError(f"a frequency check must ask for at least one sample, not {asked}")
+    """Fail the part unless `chosen` holds the `asked` samples the test asked for and
+    `action` occurs in them as often as a Binomial(asked, p) count may (see
+    binomial_bounds, which refuses asked < 1); `message(count, lo, hi)` says what was seen."""
     expect(len(chosen) == asked, f"{asked} samples were asked for, but {len(chosen)} came back")
     count = sum(a == action for a in chosen)
     lo, hi = binomial_bounds(asked, p)
