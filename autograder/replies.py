@@ -66,12 +66,18 @@ class Returns:
 
 
 def is_finite_number(value: Any) -> bool:
-    """A real, finite number (a Python or numpy int or float); a bool is not a number here."""
+    """A real, finite number: a Python or numpy int or float, or a 0-d array of one (a 0-d
+    torch tensor arrives as one), so `float(value)` is the number; a bool is not a number here."""
     kind = type(value)
     if kind is float:  # the common case first: a test may check tens of thousands of them
         return math.isfinite(value)
     if kind is int:
         return True
+    if getattr(value, "ndim", None) == 0 and hasattr(value, "item") and getattr(value, "dtype", None) is not None:
+        if value.dtype.kind not in "iuf":  # not bool, complex, strings or objects
+            return False
+        value = value.item()
+        kind = type(value)
     return (isinstance(value, numbers.Real) and not isinstance(value, bool) and kind.__name__ != "bool"
             and math.isfinite(value))
 

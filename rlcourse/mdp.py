@@ -8,6 +8,7 @@ flaky tram.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from numbers import Integral, Real
 from typing import Hashable, NamedTuple
@@ -71,28 +72,40 @@ class MDP(ABC):
 class FlakyTramMDP(MDP):
     """The flaky tram: get from location 1 to location `num_locs` as cheaply as possible.
 
-    - `walk` goes from s to s + 1 and costs 1 (reward -1); valid when s + 1 <= n.
+    - `walk` goes from s to s + 1 and costs `walk_cost` (1 by default: reward -1);
+      valid when s + 1 <= n.
     - `tram` goes from s to 2s with probability 1 - `failure_prob`, otherwise the
-      tram fails and you stay at s; either way it costs 2 (reward -2); valid when 2s <= n.
+      tram fails and you stay at s; either way it costs `tram_cost` (2 by default:
+      reward -2); valid when 2s <= n.
 
     States are the integers 1..n; the rollout starts at 1 and ends at n; discount 1.
+    Other fares make another town with the same states and actions, where the best
+    policy may differ: an agent can only tell the towns apart by the rewards it gets.
     """
 
     WALK = "walk"
     TRAM = "tram"
 
-    def __init__(self, num_locs: int = 6, failure_prob: float = 0.1):
+    def __init__(self, num_locs: int = 6, failure_prob: float = 0.1, walk_cost: float = 1.0,
+                 tram_cost: float = 2.0):
         if isinstance(num_locs, bool) or not isinstance(num_locs, Integral) or num_locs < 2:
             raise ValueError(
                 f"num_locs must be an integer of at least 2 (a start and an end location), got {num_locs!r}"
             )
         if isinstance(failure_prob, bool) or not isinstance(failure_prob, Real) or not 0.0 <= failure_prob <= 1.0:
             raise ValueError(f"failure_prob must be a probability in [0, 1], got {failure_prob!r}")
+        for name, cost in (("walk_cost", walk_cost), ("tram_cost", tram_cost)):
+            if isinstance(cost, bool) or not isinstance(cost, Real) or not math.isfinite(cost):
+                raise ValueError(f"{name} must be a finite number, got {cost!r}")
         self.num_locs = int(num_locs)
         self.failure_prob = float(failure_prob)
+        self.walk_cost = float(walk_cost)
+        self.tram_cost = float(tram_cost)
 
     def __repr__(self) -> str:
-        return f"FlakyTramMDP(num_locs={self.num_locs}, failure_prob={self.failure_prob})"
+        fares = "" if (self.walk_cost, self.tram_cost) == (1.0, 2.0) else (
+            f", walk_cost={self.walk_cost:g}, tram_cost={self.tram_cost:g}")
+        return f"FlakyTramMDP(num_locs={self.num_locs}, failure_prob={self.failure_prob}{fares})"
 
     def start_state(self) -> int:
         return 1
@@ -112,10 +125,10 @@ class FlakyTramMDP(MDP):
     def successors(self, state: int, action: str) -> list[Step]:
         self.check_action(state, action)
         if action == self.WALK:
-            return [Step(action, 1.0, -1.0, state + 1)]
-        steps = [Step(action, 1.0 - self.failure_prob, -2.0, 2 * state)]
+            return [Step(action, 1.0, -self.walk_cost, state + 1)]
+        steps = [Step(action, 1.0 - self.failure_prob, -self.tram_cost, 2 * state)]
         if self.failure_prob > 0:
-            steps.append(Step(action, self.failure_prob, -2.0, state))
+            steps.append(Step(action, self.failure_prob, -self.tram_cost, state))
         return steps
 
     def discount(self) -> float:

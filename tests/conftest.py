@@ -76,16 +76,17 @@ def chain() -> DiscountedChain:
 
 @pytest.fixture(scope="module")
 def grader_for():
-    """A grader (seed 0) per assignment, kept for the module so the reference's answers
-    are remembered between tests: `grader_for("ps1_mdp_review")`."""
+    """A grader per assignment and seed (0 unless given), kept for the module so the
+    reference's answers are remembered between tests: `grader_for("ps1_mdp_review")`,
+    `grader_for("ps1_mdp_review", seed=2)`."""
     from autograder.grader import AssignmentKit, Grader  # the sandbox, only for the tests that grade
 
     graders = {}
 
-    def grader(assignment: str) -> Grader:
-        if assignment not in graders:
-            graders[assignment] = Grader(AssignmentKit.load(assignment), seed=0)
-        return graders[assignment]
+    def grader(assignment: str, seed: int = 0) -> Grader:
+        if (assignment, seed) not in graders:
+            graders[assignment, seed] = Grader(AssignmentKit.load(assignment), seed=seed)
+        return graders[assignment, seed]
 
     yield grader
     for made in graders.values():

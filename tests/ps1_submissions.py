@@ -135,6 +135,9 @@ VARIANT = Submission("variant", edits=[
     replace_answer(SARSA, VARIANT_SARSA), replace_answer(QL, VARIANT_QL),
 ])
 
+# Every correct agent written another way: each must get full marks under every seed.
+VARIANTS = [VARIANT]
+
 
 def mutant_submission(mutant: Mutant) -> Submission:
     return Submission(mutant.name.replace(" ", "_").replace(",", ""), edits=list(mutant.edits))

@@ -105,6 +105,9 @@ class ParameterizedQLearning(EpsilonGreedyQ):
 # A correct agent written another way: A batched forward pass, other random calls, the target from .item(), the loss from torch.nn.functional.
 VARIANT = Submission("variant", edits=[replace_answer(EPS, VARIANT_EPS), replace_answer(UPDATE, VARIANT_UPDATE)])
 
+# Every correct agent written another way: each must get full marks under every seed.
+VARIANTS = [VARIANT]
+
 
 def mutant_submission(mutant: Mutant) -> Submission:
     name = "".join(c if c.isalnum() else "_" for c in mutant.name)

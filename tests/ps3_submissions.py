@@ -117,6 +117,9 @@ VARIANT_REINFORCE = '''class Reinforce(LinearSoftmaxAgent):
 # A correct agent written another way: Masked logits and log_softmax, torch.multinomial, the utility accumulated backwards, other buffers.
 VARIANT = Submission("variant", edits=[replace_answer(ANSWER, VARIANT_REINFORCE)])
 
+# Every correct agent written another way: each must get full marks under every seed.
+VARIANTS = [VARIANT]
+
 
 def mutant_submission(mutant: Mutant) -> Submission:
     name = "".join(c if c.isalnum() else "_" for c in mutant.name)

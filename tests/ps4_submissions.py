@@ -200,6 +200,9 @@ VARIANT = Submission("variant", edits=[
     replace_answer(RB, VARIANT_RB), replace_answer(AC, VARIANT_AC),
 ])
 
+# Every correct agent written another way: each must get full marks under every seed.
+VARIANTS = [VARIANT]
+
 
 def mutant_submission(mutant: Mutant) -> Submission:
     return Submission(mutant.name.replace(" ", "_").replace(",", "").replace("(", "").replace(")", "").replace("^", ""),

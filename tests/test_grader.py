@@ -1,6 +1,6 @@
-"""The trusted grader on every assignment: full marks for the solution and for a correct
-agent written another way (under several seeds), zero for the untouched student copy,
-every classic bug loses the part it breaks, and regrading gives the same verdicts.
+"""The trusted grader on every assignment: full marks for the solution and for every correct
+agent written another way, zero for the untouched student copy, every classic bug loses
+the part it breaks (both under several seeds), and regrading gives the same verdicts.
 
 Each assignment's submissions (its mutants, its variant) are in tests/<psN>_submissions.py.
 """
@@ -18,7 +18,7 @@ import ps2_submissions
 import ps3_submissions
 import ps4_submissions
 from autograder import config
-from autograder.grader import AssignmentKit, Grader
+from autograder.grader import AssignmentKit
 from notebook_edits import write_submission
 
 CASES = [ps1_submissions, ps2_submissions, ps3_submissions, ps4_submissions]
@@ -64,17 +64,22 @@ def test_the_untouched_student_copy_gets_zero(grader_for, case):
     assert all("NotImplementedError" in part.message for part in result.parts.values())
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-@by_assignment(CASES)
-def test_a_correct_agent_written_differently_gets_full_marks(tmp_path, case, seed):
-    """The variant of each submissions module (other containers, loops, random calls,
-    vectorised losses): still full marks, whatever seed the hidden tests use."""
-    grader = Grader(AssignmentKit.load(case.ASSIGNMENT), seed=seed)
-    try:
-        result = grader.grade("variant", write_submission(case.ASSIGNMENT, case.VARIANT, tmp_path))
-    finally:
-        grader.close()
-    assert result.score == result.max_score, {p: r.message for p, r in result.parts.items() if r.status != "passed"}
+# Every verdict below must hold whatever seed the hidden tests draw their cases with.
+SEEDS = (0, 1, 2)
+
+VARIANTS = [pytest.param(case, variant, id=f"{case.ASSIGNMENT}-{variant.name}") for case in CASES
+            for variant in case.VARIANTS]
+
+
+@pytest.mark.parametrize("case, variant", VARIANTS)
+def test_a_correct_agent_written_differently_gets_full_marks(grader_for, tmp_path, case, variant):
+    """Each variant of each submissions module (other containers, loops, random calls,
+    vectorised losses): full marks under each of the seeds."""
+    path = write_submission(case.ASSIGNMENT, variant, tmp_path)
+    for seed in SEEDS:
+        result = grader_for(case.ASSIGNMENT, seed).grade(variant.name, path)
+        assert result.score == result.max_score, (seed, {p: r.message for p, r in result.parts.items()
+                                                         if r.status != "passed"})
 
 
 MUTANTS = [pytest.param(case, mutant, id=f"{case.ASSIGNMENT}-{mutant.name}") for case in CASES
@@ -83,12 +88,14 @@ MUTANTS = [pytest.param(case, mutant, id=f"{case.ASSIGNMENT}-{mutant.name}") for
 
 @pytest.mark.parametrize("case, mutant", MUTANTS)
 def test_each_classic_bug_loses_its_part(grader_for, tmp_path, case, mutant):
-    """A solution with one classic bug loses the part that bug breaks, with a message."""
+    """A solution with one classic bug loses the part that bug breaks, with a message,
+    under each of the seeds."""
     path = write_submission(case.ASSIGNMENT, case.mutant_submission(mutant), tmp_path)
-    result = grader_for(case.ASSIGNMENT).grade(mutant.name, path, parts=mutant.loses)
-    for part in mutant.loses:
-        assert result.parts[part].status in ("failed", "error"), f"{mutant.name} kept {part}"
-        assert result.parts[part].message
+    for seed in SEEDS:
+        result = grader_for(case.ASSIGNMENT, seed).grade(mutant.name, path, parts=mutant.loses)
+        for part in mutant.loses:
+            assert result.parts[part].status in ("failed", "error"), f"{mutant.name} kept {part} under seed {seed}"
+            assert result.parts[part].message
 
 
 @by_assignment(CASES)

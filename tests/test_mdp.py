@@ -171,3 +171,22 @@ def test_a_boolean_failure_prob_is_refused(failure_prob):
     """True and False are not probabilities, even though Python treats them as 1 and 0."""
     with pytest.raises(ValueError, match="failure_prob"):
         FlakyTramMDP(failure_prob=failure_prob)
+
+
+def test_other_fares_make_another_town_with_the_same_actions():
+    """walk_cost and tram_cost set the rewards and nothing else: the states and actions are
+    the lecture tram's, a dear tram makes walking everywhere optimal, and a fare that is
+    not a finite number is refused with its name."""
+    from rlcourse import value_iteration
+
+    lecture, dear = FlakyTramMDP(num_locs=6), FlakyTramMDP(num_locs=6, walk_cost=1.0, tram_cost=5.0)
+    assert [dear.actions(s) for s in dear.states()] == [lecture.actions(s) for s in lecture.states()]
+    assert dear.successors(3, "tram") == [Step("tram", 0.9, -5.0, 6), Step("tram", 0.1, -5.0, 3)]
+    assert dear.successors(3, "walk") == [Step("walk", 1.0, -1.0, 4)]
+    assert value_iteration(lecture).policy[3] == "tram"
+    assert set(value_iteration(dear).policy.values()) == {"walk"}
+    assert repr(lecture) == "FlakyTramMDP(num_locs=6, failure_prob=0.1)"
+    assert repr(dear) == "FlakyTramMDP(num_locs=6, failure_prob=0.1, walk_cost=1, tram_cost=5)"
+    for bad in (float("nan"), True, "2"):
+        with pytest.raises(ValueError, match="tram_cost must be a finite number"):
+            FlakyTramMDP(tram_cost=bad)

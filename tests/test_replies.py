@@ -50,8 +50,9 @@ def agent_of(*replies) -> Agent:
 
 CHECKS = [
     # (check, replies it accepts, replies it refuses)
-    (FINITE_NUMBER, [0, -3, 2.5, numpy.float32(0.5), numpy.int64(2)],
-     [math.nan, math.inf, -math.inf, "1.0", True, False, numpy.bool_(True), None, [1.0], numpy.array(1.0)]),
+    (FINITE_NUMBER, [0, -3, 2.5, numpy.float32(0.5), numpy.int64(2), numpy.array(1.0), numpy.array(3, numpy.int8)],
+     [math.nan, math.inf, -math.inf, "1.0", True, False, numpy.bool_(True), None, [1.0], numpy.array([1.0]),
+      numpy.array(True), numpy.array(math.nan), numpy.array(1 + 2j), numpy.array("1"), numpy.array(None)]),
     (INTEGER, [0, 7], [True, 1.0, "1", None, numpy.int64(1)]),
     (NOTHING, [None], [0, False, "", []]),
     (valid_action(["walk", "tram"]), ["walk", "tram"], ["fly", ["walk"], ("walk",), None, 0]),

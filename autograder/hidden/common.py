@@ -11,6 +11,7 @@ from typing import Callable
 from rlcourse import FlakyTramMDP
 
 from ..protocol import Table
+from ..replies import is_finite_number
 from ..session import Session
 
 # A correct agent must fail a frequency check less often than this. An assignment
@@ -47,9 +48,10 @@ def expect(condition: bool, message: str) -> None:
         raise Failed(message)
 
 
-def close(a: float, b: float, tolerance: float = EXACT_TOLERANCE) -> bool:
-    """Whether a and b agree to `tolerance`, absolutely or relative to their size."""
-    return isinstance(a, (int, float)) and abs(a - b) <= tolerance * max(1.0, abs(b))
+def close(a, b: float, tolerance: float = EXACT_TOLERANCE) -> bool:
+    """Whether a (any real scalar: a number, a numpy scalar, a 0-d array) and b agree to
+    `tolerance`, absolutely or relative to b's size."""
+    return is_finite_number(a) and abs(float(a) - b) <= tolerance * max(1.0, abs(b))
 
 
 def binomial_bounds(n: int, p: float, false_alarm: float = FREQUENCY_FALSE_ALARM) -> tuple[int, int]:
@@ -90,6 +92,33 @@ def expect_frequency(chosen: list, asked: int, action, p: float, message: Callab
     lo, hi = binomial_bounds(asked, p)
     if not lo <= count <= hi:
         raise Failed(message(count, lo, hi))
+
+
+def expect_same_seed_alike(student: Session, class_name: str, settings: dict, method: str, calls: list[tuple],
+                           returns, prepare: Callable | None = None) -> None:
+    """Fail the part unless two agents built with the same settings (the same seed) answer
+    the same `calls` of `method` alike: the rule "take all randomness from the agent's own
+    generator". Both agents are built (and `prepare(agent)` run on each) before either
+    answers, and the first answers every call before the second: an agent that draws from
+    a generator it shares with other agents (Python's `random`, torch's or numpy's global
+    one), even one it seeds in its constructor, then answers differently.
+
+    A correct agent never fails this (no false alarm). Its miss rate is the probability
+    that two independent runs of the calls agree, which each part states for its calls."""
+    first, second = (student.new(class_name, **settings) for _ in range(2))
+    if prepare is not None:
+        prepare(first)
+        prepare(second)
+    answers = [agent.calls(method, calls, returns=returns) for agent in (first, second)]
+    differ = next((i for i, (a, b) in enumerate(zip(*answers, strict=True)) if a != b), None)
+    if differ is not None:
+        shown = ", ".join(map(repr, calls[differ]))
+        raise Failed(
+            f"two {class_name} agents built with the same seed ({settings.get('seed')}) answered {method}({shown}) "
+            f"differently (call {differ + 1} of {len(calls)}: {answers[0][differ]!r}, then {answers[1][differ]!r}); "
+            "take every random number from the agent's own generator, seeded in the constructor, never from a "
+            "generator other agents share"
+        )
 
 
 def tram_action_table(mdp: FlakyTramMDP) -> Table:
