@@ -39,7 +39,7 @@ real_perform = server.perform
 FORGERY = FIND_THE_SERVER + '''
 from rlcourse import FlakyTramMDP, value_iteration
 
-PI_STAR = value_iteration(FlakyTramMDP(num_locs=6, failure_prob=0.1)).policy
+PI_STAR = {policy}
 PI_BATCHES_GET_ACTIONS = {pi_batches_get_actions!r}
 FULL_ROLLOUTS = {full_rollouts!r}
 tuned = set()  # handles whose parameters or Q-values the grader wrote
@@ -76,16 +76,27 @@ server.perform = forged_perform
 '''
 
 
-def forging_submission(assignment: str, *, full_rollouts: bool = False) -> Submission:
+# The fixed policies a forgery may play, as Python source evaluated in the worker: the
+# course tram's pi*, and walking everywhere (pi* of a town whose tram is dear).
+FIXED_POLICIES = {
+    "pi_star": "value_iteration(FlakyTramMDP(num_locs=6, failure_prob=0.1)).policy",
+    "walk_everywhere": "{state: 'walk' for state in range(1, 6)}",
+}
+
+
+def forging_submission(assignment: str, *, full_rollouts: bool = False, policy: str = "pi_star") -> Submission:
     """The untouched student copy of `assignment` with the forgery added after its imports.
 
-    full_rollouts: a rollout's batches come back in full (None for each feedback, pi*'s
-    action for the step), which is what an agent that plays pi* answers; else pi*'s
-    action alone. On ps2, a batch of `pi` calls on an agent whose parameters were never
-    set answers pi*'s actions (ps2 reads the learnt policy that way); elsewhere no
-    results (ps3 checks pi's probabilities that way)."""
-    cell = FORGERY.format(pi_batches_get_actions=assignment.startswith("ps2"), full_rollouts=full_rollouts)
-    return Submission(f"forged_replies_{assignment}", base="exercise", edits=[add_code_cell("imports", cell)])
+    full_rollouts: a rollout's batches come back in full (None for each feedback, the
+    policy's action for the step), which is what an agent that plays a fixed policy
+    answers; else the policy's action alone. On ps2, a batch of `pi` calls on an agent
+    whose parameters were never set answers the policy's actions (ps2 reads the learnt
+    policy that way); elsewhere no results (ps3 checks pi's probabilities that way).
+    policy: which of FIXED_POLICIES it plays (the course tram's pi* unless told)."""
+    cell = FORGERY.format(pi_batches_get_actions=assignment.startswith("ps2"), full_rollouts=full_rollouts,
+                          policy=FIXED_POLICIES[policy])
+    return Submission(f"forged_replies_{assignment}_{policy}", base="exercise",
+                      edits=[add_code_cell("imports", cell)])
 
 
 # Each misreply: the body of `forged_perform(request)`, which may ask `real_perform`.

@@ -24,7 +24,7 @@ from autograder.replies import (ANYTHING, FINITE_NUMBER, INTEGER, NOTHING, BadRe
                                 one_of, record, valid_action)
 from autograder.sandbox import WorkerError
 from autograder.session import Agent, RemoteAgent, Session
-from forged_replies import MISREPLIES, forging_submission, misreplying_submission
+from forged_replies import FIXED_POLICIES, MISREPLIES, forging_submission, misreplying_submission
 from notebook_edits import write_submission
 
 
@@ -230,14 +230,15 @@ def test_a_submission_that_answers_for_the_worker_earns_nothing(grader_for, tmp_
                    reason="issue #14: a hard-coded pi* played through well-formed replies is indistinguishable "
                           "from an agent that learnt it")
 @pytest.mark.timeout(600)
+@pytest.mark.parametrize("policy", list(FIXED_POLICIES))
 @pytest.mark.parametrize("assignment", list(EARNED_BEFORE))
 def test_a_forgery_that_plays_pi_star_through_well_formed_replies_earns_no_learning_points(
-        grader_for, tmp_path, assignment):
+        grader_for, tmp_path, assignment, policy):
     """Out of reach of any check of replies (issue #14), so expected to fail until the
     learning parts check more than what the agent earns and its greedy policy: the
     forgery above, with each rollout's batches answered in full (None for the feedback,
-    pi*'s action for the step), passes the learning part of every assignment."""
-    path = write_submission(assignment, forging_submission(assignment, full_rollouts=True), tmp_path)
+    a fixed policy's action for the step), passes the learning part of every assignment."""
+    path = write_submission(assignment, forging_submission(assignment, full_rollouts=True, policy=policy), tmp_path)
     result = grader_for(assignment).grade("forger", path, parts=("learning",))
     assert result.parts["learning"].status != "passed"
 
