@@ -19,6 +19,37 @@ MC = "answer_monte_carlo"
 SARSA = "answer_sarsa"
 QL = "answer_q_learning"
 
+# Agents that act by the course tram's pi*, computed with value iteration (the notebook's
+# `optimal`), whatever rewards they are fed: the first answers Q-values that make pi*
+# greedy; the second explores epsilon-greedily around pi* and learns Q honestly.
+PLAY_PI_STAR = '''class PlaysPiStar:
+    def get_action(self, state):
+        return optimal.policy[state]
+
+    def q_value(self, state, action):
+        return 1.0 if optimal.policy.get(state) == action else 0.0
+
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        pass
+
+
+ModelFreeMonteCarlo = type("ModelFreeMonteCarlo", (PlaysPiStar, ModelFreeMonteCarlo), {})
+SARSA = type("SARSA", (PlaysPiStar, SARSA), {})
+QLearning = type("QLearning", (PlaysPiStar, QLearning), {})
+'''
+EXPLORE_AROUND_PI_STAR = '''class ExploresAroundPiStar:
+    def get_action(self, state):
+        self.next_action = None
+        if self.rng.random() < self.epsilon:
+            return self.rng.choice(self.actions(state))
+        return optimal.policy[state]
+
+
+ModelFreeMonteCarlo = type("ModelFreeMonteCarlo", (ExploresAroundPiStar, ModelFreeMonteCarlo), {})
+SARSA = type("SARSA", (ExploresAroundPiStar, SARSA), {})
+QLearning = type("QLearning", (ExploresAroundPiStar, QLearning), {})
+'''
+
 MUTANTS = [
     Mutant("epsilon the wrong way round", (
         Edit(EPS, "if self.rng.random() < self.epsilon:", "if self.rng.random() < 1 - self.epsilon:"),), ("epsilon_greedy",)),
@@ -57,6 +88,60 @@ MUTANTS = [
              "self.Q[(state, action)] += self.learning_rate ** 2 * (target"),), ("q_learning",)),
     Mutant("Q-learning updating on the end state", (
         Edit(QL, "        if is_end:\n            target = reward\n        else:\n", "        if True:\n"),), ("q_learning",)),
+    # Issue 14: bugs the hidden tests once let through.
+    Mutant("epsilon-greedy drawing from the random module", (
+        Edit(EPS, "if self.rng.random() < self.epsilon:\n            return self.rng.choice(actions)",
+             "if random.random() < self.epsilon:\n            return random.choice(actions)"),), ("epsilon_greedy",)),
+    Mutant("epsilon-greedy reading the notebook's MDP", (
+        Edit(EPS, "actions = self.actions(state)", "actions = mdp.actions(state)"),), ("epsilon_greedy",)),
+    Mutant("Monte Carlo first-visit", (
+        Edit(MC, "        for (step_state, step_action, _), utility in zip(self.rollout, utilities):\n"
+                 "            key = (step_state, step_action)\n",
+             "        seen = set()\n"
+             "        for (step_state, step_action, _), utility in zip(self.rollout, utilities):\n"
+             "            key = (step_state, step_action)\n"
+             "            if key in seen:\n                continue\n            seen.add(key)\n"),), ("monte_carlo",)),
+    Mutant("Monte Carlo updating from the table as it was before the rollout", (
+        Edit(MC, "        for (step_state, step_action, _), utility in zip(self.rollout, utilities):\n"
+                 "            key = (step_state, step_action)\n"
+                 "            self.Q[key] += self.learning_rate * (utility - self.Q[key])\n",
+             "        before = dict(self.Q)\n"
+             "        for (step_state, step_action, _), utility in zip(self.rollout, utilities):\n"
+             "            key = (step_state, step_action)\n"
+             "            old = before.get(key, 0.0)\n"
+             "            self.Q[key] = old + self.learning_rate * (utility - old)\n"),), ("monte_carlo",)),
+    Mutant("Monte Carlo choosing with the notebook's MDP", (
+        Edit(MC, "    def incorporate_feedback(",
+             "    def get_action(self, state):\n"
+             "        actions = mdp.actions(state)\n"
+             "        if self.rng.random() < self.epsilon:\n            return self.rng.choice(actions)\n"
+             "        return max(actions, key=lambda action: self.q_value(state, action))\n\n"
+             "    def incorporate_feedback("),), ("monte_carlo",)),
+    Mutant("SARSA committing to the greedy next action", (
+        Edit(SARSA, "next_action = super().get_action(next_state)",
+             "next_action = max(self.actions(next_state), key=lambda a: self.Q[(next_state, a)])"),), ("sarsa",)),
+    Mutant("SARSA that never explores, with the max target", (
+        Edit(SARSA, "        return super().get_action(state)",
+             "        return max(self.actions(state), key=lambda a: self.Q[(state, a)])"),
+        Edit(SARSA, "next_action = super().get_action(next_state)",
+             "next_action = max(self.actions(next_state), key=lambda a: self.Q[(next_state, a)])"),
+        Edit(SARSA, "target = reward + self.discount * self.Q[(next_state, next_action)]",
+             "target = reward + self.discount * max(self.Q[(next_state, a)] for a in self.actions(next_state))"),),
+        ("sarsa",)),
+    Mutant("SARSA choosing the next action with the notebook's MDP", (
+        Edit(SARSA, "next_action = super().get_action(next_state)",
+             "next_action = (self.rng.choice(mdp.actions(next_state)) if self.rng.random() < self.epsilon else\n"
+             "                           max(mdp.actions(next_state), key=lambda a: self.Q[(next_state, a)]))"),),
+        ("sarsa",)),
+    Mutant("Q-learning maximum over the notebook's MDP's actions", (
+        Edit(QL, "for a in self.actions(next_state))", "for a in mdp.actions(next_state))"),), ("q_learning",)),
+    Mutant("Q-learning bootstrapping from an epsilon-greedy next action", (
+        Edit(QL, "best_next = max(self.Q[(next_state, a)] for a in self.actions(next_state))",
+             "best_next = self.Q[(next_state, EpsilonGreedyAgent.get_action(self, next_state))]"),), ("q_learning",)),
+    Mutant("agents that play pi* from value iteration, learning nothing", (
+        add_code_cell(QL, PLAY_PI_STAR),), ("learning",)),
+    Mutant("agents that explore around pi* from value iteration", (
+        add_code_cell(QL, EXPLORE_AROUND_PI_STAR),), ("learning",)),
 ]
 
 # A correct solution written differently: Q in nested dicts behind overridden
