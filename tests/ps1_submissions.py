@@ -19,9 +19,10 @@ MC = "answer_monte_carlo"
 SARSA = "answer_sarsa"
 QL = "answer_q_learning"
 
-# Agents that act by the course tram's pi*, computed with value iteration (the notebook's
-# `optimal`), whatever rewards they are fed: the first answers Q-values that make pi*
-# greedy; the second explores epsilon-greedily around pi* and learns Q honestly.
+# Agents whose choices do not depend on the rewards they are fed: the first plays the
+# course tram's pi*, computed with value iteration (the notebook's `optimal`), and answers
+# Q-values that make it greedy; the second explores epsilon-greedily around pi*, and the
+# third around walking wherever it can, both learning Q honestly.
 PLAY_PI_STAR = '''class PlaysPiStar:
     def get_action(self, state):
         return optimal.policy[state]
@@ -49,6 +50,7 @@ ModelFreeMonteCarlo = type("ModelFreeMonteCarlo", (ExploresAroundPiStar, ModelFr
 SARSA = type("SARSA", (ExploresAroundPiStar, SARSA), {})
 QLearning = type("QLearning", (ExploresAroundPiStar, QLearning), {})
 '''
+EXPLORE_AROUND_WALKING = EXPLORE_AROUND_PI_STAR.replace("return optimal.policy[state]", "return self.actions(state)[0]")
 
 MUTANTS = [
     Mutant("epsilon the wrong way round", (
@@ -116,7 +118,7 @@ MUTANTS = [
              "        actions = mdp.actions(state)\n"
              "        if self.rng.random() < self.epsilon:\n            return self.rng.choice(actions)\n"
              "        return max(actions, key=lambda action: self.q_value(state, action))\n\n"
-             "    def incorporate_feedback("),), ("monte_carlo",)),
+             "    def incorporate_feedback("),), ("learning",)),
     Mutant("SARSA committing to the greedy next action", (
         Edit(SARSA, "next_action = super().get_action(next_state)",
              "next_action = max(self.actions(next_state), key=lambda a: self.Q[(next_state, a)])"),), ("sarsa",)),
@@ -142,6 +144,8 @@ MUTANTS = [
         add_code_cell(QL, PLAY_PI_STAR),), ("learning",)),
     Mutant("agents that explore around pi* from value iteration", (
         add_code_cell(QL, EXPLORE_AROUND_PI_STAR),), ("learning",)),
+    Mutant("agents that explore around walking, learning Q but choosing blind", (
+        add_code_cell(QL, EXPLORE_AROUND_WALKING),), ("learning",)),
 ]
 
 # A correct solution written differently: Q in nested dicts behind overridden

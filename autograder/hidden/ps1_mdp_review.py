@@ -1,60 +1,57 @@
 """Hidden tests of ps1_mdp_review: tabular model-free Monte Carlo, SARSA and Q-learning.
 
-Every part judges behaviour, never one implementation:
+Every part judges behaviour, never one implementation, and gives the agents the action
+tables of towns they cannot know in advance (see `ps1_scripts`):
 - `epsilon_greedy`: action frequencies against the epsilon-greedy probabilities,
-  from Q-values the test writes into the agent;
-- `monte_carlo`, `q_learning`: Q after every step of scripted rollouts, against the
-  reference agent fed the same script;
-- `sarsa`: each update against the SARSA target built from the agent's own Q and
-  the next action it commits to (which is random, so no fixed script can say it);
-- `learning`: each agent on the flaky tram, against the reference agent.
+  from Q-values the test writes into the agent; two agents with the same seed choose alike;
+- `monte_carlo`: Q after every step of scripted rollouts in which pairs repeat, against
+  the spec's every-visit update (forwards or backwards) from the Q-values written in;
+- `sarsa`: each update against the SARSA target built from the agent's own Q and the
+  next action it commits to, and those next actions against epsilon-greedy frequencies;
+- `q_learning`: each update against the Q-learning target from the agent's own Q, with
+  Q-values written in so that the maximum differs from the other action's Q;
+- `learning`: each agent in two towns whose best policies differ, against the reference.
 """
 
 from __future__ import annotations
 
 import random
-import statistics
 
-from rlcourse import FlakyTramMDP, simulate, value_iteration
+from rlcourse import FlakyTramMDP
 
-from ..replies import ANYTHING, FINITE_NUMBER, valid_action
-from ..session import Agent, RemoteAgent, Session
+from ..replies import valid_action
+from ..session import Session
 from .common import (
     Failed,
     Part,
-    expect_frequency,
     close,
     describe_step,
     expect,
-    scripted_rollout,
-    state_action_pairs,
+    expect_frequency,
+    expect_same_seed_alike,
     tram_action_table,
 )
-
-MDP = FlakyTramMDP(num_locs=6, failure_prob=0.1)
-PAIRS = state_action_pairs(MDP)
-
-
-def q_table(agent: Agent) -> dict[tuple, float]:
-    """Every Q(s, a) of the agent, read through its `q_value` method in one round trip."""
-    values = agent.calls("q_value", PAIRS, returns=FINITE_NUMBER)
-    return dict(zip(PAIRS, (float(v) for v in values), strict=True))
-
-
-def write_q_table(agent: Agent, values: dict[tuple, float]) -> None:
-    agent.calls("set_q_value", [(s, a, v) for (s, a), v in values.items()], returns=ANYTHING)
-
-
-def random_distinct_q(rng: random.Random) -> dict[tuple, float]:
-    """Q-values for every pair, far enough apart that no state has a tie."""
-    return {pair: round(rng.uniform(-6.0, 0.0), 3) + 0.001 * i for i, pair in enumerate(PAIRS)}
+from .ps1_learning import REFERENCE_HELPERS, check_learning, mean_late_utility  # noqa: F401 (used by tests)
+from .ps1_scripts import (
+    MDP,
+    distinct_q,
+    feed,
+    max_is_telling,
+    monte_carlo_update,
+    q_learning_update,
+    q_table,
+    random_rollout,
+    rollout_with_repeats,
+    script_town,
+    write_q_table,
+)
 
 
-def agent_settings(rng: random.Random, **fixed) -> dict:
-    """Constructor arguments: a discount that is not 1 (so a missing or shifted
-    discount shows), a learning rate away from 1, a seed from the part's generator."""
+def agent_settings(rng: random.Random, town: FlakyTramMDP = MDP, **fixed) -> dict:
+    """Constructor arguments: `town`'s action table, a discount that is not 1 (so a missing
+    or shifted discount shows), a learning rate away from 1, a seed from the part's generator."""
     settings = dict(
-        actions=tram_action_table(MDP),
+        actions=tram_action_table(town),
         discount=rng.choice([0.5, 0.8, 0.9]),
         epsilon=0.4,
         learning_rate=rng.choice([0.1, 0.25, 0.4]),
@@ -65,104 +62,163 @@ def agent_settings(rng: random.Random, **fixed) -> dict:
 
 
 def describe_settings(settings: dict) -> str:
-    return ", ".join(f"{k}={v}" for k, v in settings.items() if k in ("discount", "epsilon", "learning_rate"))
+    town = f"a tram with {len(settings['actions'].values)} locations, " if "actions" in settings else ""
+    return town + ", ".join(f"{k}={v}" for k, v in settings.items() if k in ("discount", "epsilon", "learning_rate"))
 
 
 def first_difference(got: dict, want: dict) -> tuple | None:
     """The first (state, action) whose Q differs, or None."""
-    return next((pair for pair in PAIRS if not close(got[pair], want[pair])), None)
+    return next((pair for pair in want if not close(got[pair], want[pair])), None)
+
+
+def two_action_states(town: FlakyTramMDP) -> list:
+    return [s for s in town.states() if not town.is_end(s) and len(town.actions(s)) == 2]
 
 
 # --- epsilon_greedy -------------------------------------------------------------
 
+# Same-seed calls: 80 choices with epsilon 0.5 in states with two actions, where an agent
+# draws a greedy action with probability 0.75. Two agents that draw from a generator
+# they share answer like independent runs, which agree on a call with probability
+# 0.75^2 + 0.25^2 = 0.625, on all 80 with probability 0.625^80 < 1e-16 (the miss rate
+# against the random module or a global generator); a correct agent never fails.
+SAME_SEED_CALLS = 80
+
+
+def expect_own_generator(student: Session, class_name: str, rng: random.Random) -> None:
+    """Two agents built with the same seed (and the same Q-values) choose alike."""
+    town = script_town(rng)
+    settings = agent_settings(rng, town, epsilon=0.5)
+    q = distinct_q(town, rng)
+    states = two_action_states(town)
+    calls = [(states[i % len(states)],) for i in range(SAME_SEED_CALLS)]
+    expect_same_seed_alike(student, class_name, settings, "get_action", calls,
+                           returns=valid_action([MDP.WALK, MDP.TRAM]), prepare=lambda agent: write_q_table(agent, q))
+
+
 def check_epsilon_greedy(student: Session, reference: Session, rng: random.Random) -> None:
-    """With probability epsilon a uniformly random valid action, else the greedy one."""
+    """With probability epsilon a uniformly random valid action, else the greedy one, in
+    the course tram and in towns with other action tables; all randomness from the
+    agent's own generator.
+
+    Each frequency is a Binomial(1000, p) count checked by `expect_frequency` (false
+    alarm under 1e-8 each, exact binomial tails). Misses against the nearest bugs, from
+    the same exact tails: epsilon the wrong way round, or exploring only among the other
+    actions, moves p by at least 0.2 in a two-action state, which a count of 1000 misses
+    with probability under 1e-8; an agent that reads the course tram's actions never
+    takes the tram in state 4 (p = 0.5 with epsilon 1: miss 0), and raises in state 7."""
     calls_per_state = 1000
-    for epsilon in (0.0, 1.0, 0.4):
-        settings = agent_settings(rng, epsilon=epsilon)
+    # The course tram first (so the first request is the same as it always was), then two others.
+    for epsilon, town in ((0.0, MDP), (1.0, script_town(rng)), (0.4, script_town(rng))):
+        settings = agent_settings(rng, town, epsilon=epsilon)
         agent = student.new("EpsilonGreedyAgent", **settings)
-        q = random_distinct_q(rng)
+        q = distinct_q(town, rng)
         write_q_table(agent, q)
-        for state in MDP.states():
-            if MDP.is_end(state):
+        for state in town.states():
+            if town.is_end(state):
                 continue
-            valid = MDP.actions(state)
+            valid = town.actions(state)
             chosen = agent.calls("get_action", [(state,)] * calls_per_state, returns=valid_action(valid))
             greedy = max(valid, key=lambda a: q[(state, a)])
             for action in valid:
                 p = epsilon / len(valid) + (1 - epsilon if action == greedy else 0.0)
                 expect_frequency(chosen, calls_per_state, action, p, lambda count, lo, hi: (
-                    f"with epsilon={epsilon} and Q-values {', '.join(f'Q({state}, {a!r})={q[(state, a)]:g}' for a in valid)}, "
+                    f"in a tram with {town.num_locs} locations (valid actions in state {state}: {valid}), with "
+                    f"epsilon={epsilon} and Q-values {', '.join(f'Q({state}, {a!r})={q[(state, a)]:g}' for a in valid)}, "
                     f"get_action({state}) chose {action!r} {count} times in {calls_per_state} calls; "
                     f"epsilon-greedy chooses it with probability {p:g}, so between {lo} and {hi} times is expected"
                 ))
+    expect_own_generator(student, "EpsilonGreedyAgent", rng)
 
 
-# --- monte_carlo and q_learning: scripted rollouts against the reference ---------
+# --- monte_carlo: scripted rollouts with repeated pairs ----------------------------
 
-def check_against_reference(class_name: str, *, allow_repeats: bool):
-    """A part that feeds the same scripted rollouts to the student's and the
-    reference's `class_name` and compares every Q-value after every step."""
+def check_monte_carlo(student: Session, reference: Session, rng: random.Random) -> None:
+    """Nothing changes before a rollout ends; then every step t updates Q(s_t, a_t)
+    towards u_t, each update from the result of the one before (a repeated pair is
+    updated twice), forwards from t = 0 or backwards from the last step.
 
-    def check(student: Session, reference: Session, rng: random.Random) -> None:
-        for _ in range(3):
-            settings = agent_settings(rng)
-            script = [step for _ in range(3) for step in scripted_rollout(MDP, rng, allow_repeats=allow_repeats)]
-            key = (class_name, describe_settings(settings), settings["seed"], tuple(script))
-            expected = reference.memo(key, lambda: q_tables_along(reference.new(class_name, **settings), script))
-            mine = student.new(class_name, **settings)
-            for index, step in enumerate(script):
-                mine.call("incorporate_feedback", *step, returns=ANYTHING)
-                got = q_table(mine)
-                pair = first_difference(got, expected[index])
-                if pair is not None:
-                    raise Failed(
-                        f"{class_name}({describe_settings(settings)}): after the feedback\n  "
-                        + "\n  ".join(describe_step(s) for s in script[max(0, index - 7):index + 1])
-                        + f"\nyour Q{pair} is {got[pair]:.6g}, but it should be {expected[index][pair]:.6g}."
-                    )
+    Each rollout starts from Q-values written in, and a tram fails at least once in it, so
+    a pair repeats; the rollout is drawn until each repeated pair's correct Q differs by
+    more than 0.01 from what first-visit, last-visit (every update from the table as it
+    was before the rollout), mean-utility and summed updates give: each of those bugs
+    fails every grading (miss 0)."""
+    for _ in range(3):
+        town = script_town(rng)
+        settings = agent_settings(rng, town)
+        gamma, eta = settings["discount"], settings["learning_rate"]
+        agent = student.new("ModelFreeMonteCarlo", **settings)
+        for _ in range(2):
+            q0 = distinct_q(town, rng)
+            rollout = rollout_with_repeats(town, rng, q0, gamma, eta)
+            write_q_table(agent, q0)
+            for index, step in enumerate(rollout):
+                got, _ = feed(agent, step, town)
+                shown = "\n  ".join(describe_step(s) for s in rollout[:index + 1])
+                if not step[4]:
+                    pair = first_difference(got, q0)
+                    expect(pair is None, (
+                        f"ModelFreeMonteCarlo({describe_settings(settings)}): after the feedback\n  {shown}\n"
+                        f"your Q{pair} changed from {q0.get(pair, 0):.6g} to {got.get(pair, 0):.6g} before the "
+                        "rollout ended; Monte Carlo updates only at the end of a rollout"))
+                    continue
+                forwards, backwards = (monte_carlo_update(q0, rollout, gamma, eta, backwards=b) for b in (False, True))
+                if first_difference(got, forwards) is None or first_difference(got, backwards) is None:
+                    continue
+                pair = next((p for p in forwards if not close(got[p], forwards[p]) and not close(got[p], backwards[p])),
+                            first_difference(got, forwards))
+                raise Failed(
+                    f"ModelFreeMonteCarlo({describe_settings(settings)}), from the Q-values "
+                    f"{', '.join(f'Q{p}={q0[p]:g}' for p in dict.fromkeys(s[:2] for s in rollout))}: after the rollout"
+                    f"\n  {shown}\nyour Q{pair} is {got[pair]:.6g}; updating every step in turn, each update starting "
+                    f"from the result of the one before (a pair that occurs twice is updated twice), gives "
+                    f"{forwards[pair]:.6g} going forwards from the first step, or {backwards[pair]:.6g} going "
+                    "backwards from the last; no other Q-value moves.")
 
-    return check
 
+# --- sarsa: each update against the SARSA target -------------------------------
 
-def q_tables_along(agent: Agent, script: list[tuple]) -> list[dict]:
-    """The agent's Q table after each step of `script`."""
-    tables = []
-    for step in script:
-        agent.call("incorporate_feedback", *step, returns=ANYTHING)
-        tables.append(q_table(agent))
-    return tables
+# Pooled next-action choices per value of epsilon: enough that an agent that never
+# explores in a' (count = all of them) is outside the bounds, whatever the seed (see below).
+SARSA_POOLED_CHOICES = 100
 
-
-# --- sarsa: each update against the SARSA target ---------------------------------
 
 def check_sarsa(student: Session, reference: Session, rng: random.Random) -> None:
     """Q(s, a) <- Q(s, a) + eta (r + gamma Q(s', a') - Q(s, a)), where a' is the action
-    the agent then takes in s' (target r at the end); no other Q-value moves."""
+    the agent then takes in s' (target r at the end); no other Q-value moves; the a' it
+    commits to is epsilon-greedy with its Q before the step; the agent's own generator.
+
+    The committed a' in states with two valid actions (whose greedy action the update
+    did not change), pooled over the steps, is greedy a Binomial(n, 1 - epsilon/2) number
+    of times (n = 100). Exact binomial tails: a correct agent is outside the bounds with
+    probability under 1e-8; an agent that commits to the greedy a' (n of n) is outside them
+    under every seed, with epsilon 1 (bounds 26..74) and with epsilon 0.4 (66..94): miss 0.
+    Against the max target instead of Q(s', a'): each such step with epsilon 1 shows it
+    with probability 1/2, and a round takes 100 of them: miss 2^-100."""
     for epsilon in (1.0, 0.4):
-        settings = agent_settings(rng, epsilon=epsilon)
+        town = script_town(rng)
+        settings = agent_settings(rng, town, epsilon=epsilon)
         agent = student.new("SARSA", **settings)
-        write_q_table(agent, random_distinct_q(rng))
+        write_q_table(agent, distinct_q(town, rng))
         gamma, eta = settings["discount"], settings["learning_rate"]
-        # Enough choices between two actions that an agent using the max instead of
-        # Q(s', a') is caught (it survives each with probability at most 1 - epsilon/2).
-        choices, steps = 0, 0
-        while choices < 30 and steps < 500:
-            state = MDP.start_state()
-            action = agent.call("get_action", state, returns=valid_action(MDP.actions(state)))
-            while not MDP.is_end(state):
-                next_state = state if action == MDP.TRAM and rng.random() < 0.3 else (
-                    2 * state if action == MDP.TRAM else state + 1)
-                step = (state, action, float(rng.randint(-5, 3)), next_state, MDP.is_end(next_state))
-                before = q_table(agent)
-                agent.call("incorporate_feedback", *step, returns=ANYTHING)
-                after = q_table(agent)
+        greedy_taken, steps = [], 0
+        while len(greedy_taken) < SARSA_POOLED_CHOICES and steps < 2000:
+            state = town.start_state()
+            action = agent.call("get_action", state, returns=valid_action(town.actions(state)))
+            before = q_table(agent, town)
+            while not town.is_end(state):
+                step = (state, action) + random_rollout_step(town, rng, state, action)
+                next_state = step[3]
+                after, next_action = feed(agent, step, town, then_choose=None if step[4] else next_state)
                 if step[4]:
-                    next_action, target = None, step[2]
+                    target = step[2]
                 else:
-                    next_action = agent.call("get_action", next_state, returns=valid_action(MDP.actions(next_state)))
                     target = step[2] + gamma * before[(next_state, next_action)]
-                    choices += len(MDP.actions(next_state)) == 2
+                    if len(town.actions(next_state)) == 2:
+                        greedy = [max(town.actions(next_state), key=lambda a: q[(next_state, a)])
+                                  for q in (before, after)]
+                        if greedy[0] == greedy[1]:
+                            greedy_taken.append(next_action == greedy[0])
                 want = dict(before)
                 want[(state, action)] = before[(state, action)] + eta * (target - before[(state, action)])
                 pair = first_difference(after, want)
@@ -173,85 +229,72 @@ def check_sarsa(student: Session, reference: Session, rng: random.Random) -> Non
                         f"your Q{pair} is {after[pair]:.6g}, but it should be {want[pair]:.6g} "
                         f"(it was {before[pair]:.6g} before)."
                     )
-                state, action = next_state, next_action
+                state, action, before = next_state, next_action, after
                 steps += 1
+        p = 1 - epsilon / 2
+        expect_frequency(greedy_taken, len(greedy_taken), True, p, lambda count, lo, hi: (
+            f"SARSA({describe_settings(settings)}) committed to the greedy next action a' (the valid action with the "
+            f"highest Q in s', before the update) {count} times in {len(greedy_taken)} steps to a state with two "
+            f"valid actions; epsilon-greedy chooses it with probability {p:g}, so between {lo} and {hi} times is "
+            "expected. Choose a' epsilon-greedily, exploring too."))
+    expect_own_generator(student, "SARSA", rng)
 
 
-# --- learning on the tram -----------------------------------------------------------
-
-LEARNING_TRIALS = 600
-# The mean utility of the last half of the trials may fall below the reference's by
-# this much. Student and reference see the same environment seed; measured over 300
-# pairs of reference runs with different agent seeds, the gap had a standard
-# deviation of 0.07 to 0.08 and never exceeded 0.23, so 0.45 (about 6 standard
-# deviations) refuses a correct agent far less than once in a million.
-LEARNING_TOLERANCE = 0.45
-# SARSA and Q-learning found pi* in 300 of 300 such runs; Monte Carlo, which
-# estimates the exploring policy's values, in 296 of 300, so its policy is not checked.
-MUST_FIND_PI_STAR = ("SARSA", "QLearning")
+def random_rollout_step(town: FlakyTramMDP, rng: random.Random, state, action) -> tuple:
+    """(reward, next_state, is_end) of `action` in `state`: a tram that fails with
+    probability 0.3, a small integer reward."""
+    next_state = state if action == town.TRAM and rng.random() < 0.3 else (
+        2 * state if action == town.TRAM else state + 1)
+    return float(rng.randint(-5, 3)), next_state, town.is_end(next_state)
 
 
-LEARNING_MAX_STEPS = 500
+# --- q_learning: each update against the Q-learning target -----------------------
 
-# The reference's learning runs are simulated inside the reference's own worker, in one
-# request each (the reference is the instructor's code: nothing needs the grader's side
-# of the simulation), where driving them from the grader took thousands of round trips and
-# about a second at the start of every grading process. A test checks that both ways
-# give the same utility.
-REFERENCE_HELPERS = (f"""
-def _hidden_reference_late_utility(class_name, settings, simulation_seed):
-    import statistics
-    from rlcourse import FlakyTramMDP, simulate
-    mdp = FlakyTramMDP(num_locs={MDP.num_locs!r}, failure_prob={MDP.failure_prob!r})
-    run = simulate(mdp, globals()[class_name](**settings), {LEARNING_TRIALS},
-                   seed=simulation_seed, max_steps={LEARNING_MAX_STEPS})
-    return statistics.fmean(run.utilities[{LEARNING_TRIALS // 2}:])
-""",)
+# Steps per round whose target tells the maximum from the Q of either next action
+# (see max_is_telling). An agent that bootstraps from a sampled next action (epsilon-
+# greedy, or SARSA's) matches the maximum on such a step with probability 1/2 under
+# epsilon 1: it survives the 40 of the first round with probability 2^-40 < 1e-12, and the
+# second epsilon-1 round too (the miss rate, whatever the grading seed).
+Q_LEARNING_TELLING_STEPS = 40
 
 
-def mean_late_utility(session: Session, class_name: str, settings: dict, simulation_seed: int) -> tuple[float, Agent]:
-    """The mean utility of the second half of LEARNING_TRIALS trials of a new agent
-    on the flaky tram, simulated here (in the grader) through requests; and the agent."""
-    agent = session.new(class_name, **settings)
-    remote = RemoteAgent(agent, MDP.actions)
-    try:
-        run = simulate(MDP, remote, LEARNING_TRIALS, seed=simulation_seed, max_steps=LEARNING_MAX_STEPS)
-    except (ValueError, RuntimeError) as error:  # an invalid action, or a rollout that never ends
-        raise Failed(f"{class_name} on the flaky tram: {error}") from None
-    remote.flush()
-    return statistics.fmean(run.utilities[LEARNING_TRIALS // 2:]), agent
-
-
-def check_learning(student: Session, reference: Session, rng: random.Random) -> None:
-    """Each agent, with epsilon 0.4 and learning rate 0.1 on the flaky tram, earns as
-    much as the reference in the second half of 600 trials; the greedy policies of
-    SARSA and Q-learning are then pi*."""
-    optimal = value_iteration(MDP)
-    for class_name in ("ModelFreeMonteCarlo", "SARSA", "QLearning"):
-        settings = dict(actions=tram_action_table(MDP), discount=1.0, epsilon=0.4, learning_rate=0.1,
-                        seed=rng.randrange(2**31))
-        agent_seed, simulation_seed = settings["seed"], rng.randrange(2**31)
-        theirs = reference.memo((class_name, agent_seed, simulation_seed), lambda: reference.function(
-            "_hidden_reference_late_utility", class_name, settings, simulation_seed, returns=FINITE_NUMBER))
-        mine, agent = mean_late_utility(student, class_name, settings, simulation_seed)
-        expect(mine >= theirs - LEARNING_TOLERANCE, (
-            f"{class_name} with epsilon 0.4 and learning rate 0.1 earned a mean utility of {mine:.3f} over "
-            f"trials {LEARNING_TRIALS // 2 + 1}-{LEARNING_TRIALS} on the flaky tram; the reference earns "
-            f"{theirs:.3f} (V*(1) = {optimal.values[1]:.3f}); more than {LEARNING_TOLERANCE} below it "
-            "means the agent is not learning"
-        ))
-        if class_name in MUST_FIND_PI_STAR:
-            q = q_table(agent)
-            greedy = {s: max(MDP.actions(s), key=lambda a: q[(s, a)]) for s in optimal.policy}
-            expect(greedy == optimal.policy,
-                   f"after {LEARNING_TRIALS} trials the greedy policy of your {class_name} is {greedy}; "
-                   f"it should have found pi* = {optimal.policy}")
+def check_q_learning(student: Session, reference: Session, rng: random.Random) -> None:
+    """Q(s, a) <- Q(s, a) + eta (r + gamma max_a' Q(s', a') - Q(s, a)), the maximum over
+    the actions valid in s' (target r at the end); no other Q-value moves. Q-values are
+    written in first (the two actions of a state far apart), and the agents explore with
+    epsilon 1 and 0.4, so a sampled next action shows."""
+    for epsilon, town in ((1.0, MDP), (1.0, script_town(rng)), (0.4, script_town(rng))):
+        settings = agent_settings(rng, town, epsilon=epsilon)
+        gamma, eta = settings["discount"], settings["learning_rate"]
+        agent = student.new("QLearning", **settings)
+        q = distinct_q(town, rng)
+        write_q_table(agent, q)
+        read = q_table(agent, town)
+        pair = first_difference(read, q)
+        if pair is not None:
+            raise Failed(f"QLearning: after set_q_value{pair + (q[pair],)}, q_value{pair} answered {read[pair]:.6g}")
+        telling, shown = 0, []
+        while telling < Q_LEARNING_TELLING_STEPS:
+            for step in random_rollout(town, rng):
+                telling += max_is_telling(q, step, town.actions)
+                want = q_learning_update(q, step, gamma, eta, town.actions)
+                got, _ = feed(agent, step, town)
+                shown = (shown + [step])[-6:]
+                pair = first_difference(got, want)
+                if pair is not None:
+                    raise Failed(
+                        f"QLearning({describe_settings(settings)}): after the feedback\n  "
+                        + "\n  ".join(describe_step(s) for s in shown)
+                        + f"\nyour Q{pair} is {got[pair]:.6g}, but it should be {want[pair]:.6g} "
+                        f"(it was {q[pair]:.6g} before the last step)."
+                    )
+                q = want
 
 
 PARTS = {
     "epsilon_greedy": Part(check_epsilon_greedy, needs=("EpsilonGreedyAgent",)),
-    "monte_carlo": Part(check_against_reference("ModelFreeMonteCarlo", allow_repeats=False), needs=("ModelFreeMonteCarlo",)),
+    "monte_carlo": Part(check_monte_carlo, needs=("ModelFreeMonteCarlo",)),
     "sarsa": Part(check_sarsa, needs=("SARSA",)),
-    "q_learning": Part(check_against_reference("QLearning", allow_repeats=True), needs=("QLearning",)),
+    "q_learning": Part(check_q_learning, needs=("QLearning",)),
     "learning": Part(check_learning, needs=("ModelFreeMonteCarlo", "SARSA", "QLearning"), seconds=90.0),
 }
