@@ -61,38 +61,42 @@ def unrenamed(town) -> FlakyTramMDP:
 # Each agent's settings and number of trials. Monte Carlo's estimates are the noisiest
 # (whole returns, a walk costing 3), so it explores less and learns more slowly, for longer.
 LEARNERS = {
-    "ModelFreeMonteCarlo": (dict(epsilon=0.3, learning_rate=0.03), 1000),
-    "SARSA": (dict(epsilon=0.4, learning_rate=0.1), 600),
-    "QLearning": (dict(epsilon=0.4, learning_rate=0.1), 600),
+    "ModelFreeMonteCarlo": (dict(epsilon=0.3, learning_rate=0.05), 700),
+    "SARSA": (dict(epsilon=0.4, learning_rate=0.1), 400),
+    "QLearning": (dict(epsilon=0.4, learning_rate=0.1), 400),
 }
 LEARNING_MAX_STEPS = 500
 
 # (a) The mean utility of the last half of the trials may fall below the reference's by
 # this much in each town. Student and reference see the same environment seed; measured
-# in-process with the solution's classes, at the settings above, over 1000 pairs of
-# reference runs (different agent seeds) per class and town, the gap had a standard
-# deviation of at most 0.067 on the course tram (largest 0.25) and 0.343 in the other
-# town (largest 1.41): each tolerance is over 6 standard deviations, so a correct agent
-# is refused far less than once in a million gradings.
-LEARNING_TOLERANCE = (0.45, 2.1)  # the course tram, the other town
+# in-process with the solution's classes, at the settings above, over 500 pairs of
+# reference runs (different agent seeds) per class and town, the gap had a standard deviation of at most 0.085 on the course tram (largest 0.27) and
+# 0.42 in the other town (largest 1.36): each tolerance is over 6 standard deviations, so a correct agent
+# is refused far less than once in a million gradings (normal approximation).
+LEARNING_TOLERANCE = (0.55, 2.6)  # the course tram, the other town
 
 # (b) In the last half of the trials, the share whose first action (in state 1) is the
-# town's pi*(1) must be at least this. Measured the same way (2000 runs per class and
-# town): its mean was 0.80 (SARSA, Q-learning) and 0.85 (Monte Carlo), its standard
-# deviation at most 0.024, the smallest share seen 0.717; 0.6 is over 8 standard
-# deviations below every mean: false alarm far under 1e-6 (normal approximation).
+# town's pi*(1), on the course tram plus in the other town, must be at least this.
+# Measured the same way (1000 runs per class and town): each share's mean was 0.80
+# (SARSA, Q-learning) or 0.85 (Monte Carlo), its standard deviation at most 0.028, so the
+# sum's is at most 0.04 and 1.2 is over 10 standard deviations below every mean (normal
+# approximation). Monte Carlo's share in the other town has the longest left tail: over
+# 4000 more runs its smallest was 0.56, 1 in 1000 below 0.65, while its share on the
+# course tram was never below 0.79; to fail, a sum needs one share under 0.41. False
+# alarm far under 1e-6.
 # Miss rate 0 for an agent whose choices do not depend on the rewards (a fixed controller,
 # a hard-coded pi*, one that explores around it): both towns' runs use the same agent seed
 # and the same environment seed, so such an agent takes the same first actions in both;
-# its two shares (of walking, then of the tram) add up to 1, and one is below 0.6.
-FIRST_ACTION_FLOOR = 0.6
+# its two shares (of walking, then of the tram) add up to exactly 1.
+FIRST_ACTION_FLOOR = 1.2
 
 # (c) Q-learning's greedy policy is then pi* in the other town (the smallest margin of a
-# pi* action over another was 1.90 on average, standard deviation 0.078, never under 1.5
-# in 2000 runs: 24 standard deviations), and its pi*(1) on the course tram (margin 1.10,
-# standard deviation 0.088, never under 0.78 in 600 runs: 12 standard deviations). The
+# pi* action over another was 1.90 on average, standard deviation 0.077, never under 1.55
+# in 1000 runs: 24 standard deviations), and its pi*(1) on the course tram (margin 1.10,
+# standard deviation 0.094, never under 0.58 in 1000 runs: 11 standard deviations). The
 # course tram's other states are not checked: the reference's greedy policy differed
-# from pi* in state 3 (Q* -2.22 against -3) in 6 of 2000 runs, as did SARSA's in 5.
+# from pi* in state 3 (Q* -2.22 against -3) in 6 of 2000 runs of 600 trials, and in 4
+# of 1000 of 400 trials.
 
 # The reference's learning runs are simulated inside the reference's own worker, in one
 # request each (the reference is the instructor's code: nothing needs the grader's side
@@ -146,10 +150,12 @@ def describe_town(town) -> str:
 def check_learning(student: Session, reference: Session, rng: random.Random) -> None:
     """Each agent, on the course tram and in a town with other fares (with the same agent
     seed and environment seed in both), (a) earns as much as the reference in the last
-    half of its trials, and (b) there mostly starts with that town's pi*; (c) Q-learning's
+    half of its trials, and (b) mostly starts with each town's pi* there; (c) Q-learning's
     greedy policy is then pi* in the other town, and pi* at the start on the course tram."""
     for class_name, (chosen, trials) in LEARNERS.items():
         seed, simulation_seed = rng.randrange(2**31), rng.randrange(2**31)
+        what = f"{class_name} with epsilon {chosen['epsilon']} and learning rate {chosen['learning_rate']}"
+        shares = []
         for index, town in enumerate(TOWNS):
             plain = unrenamed(town)
             settings = dict(actions=tram_action_table(town), discount=1.0, seed=seed, **chosen)
@@ -159,21 +165,22 @@ def check_learning(student: Session, reference: Session, rng: random.Random) -> 
                 simulation_seed, trials, plain.walk_cost, plain.tram_cost, returns=FINITE_NUMBER)))
             mine, share, agent = late_run(student, class_name, settings, simulation_seed, town, trials)
             optimal, start = value_iteration(town), town.start_state()
-            what = (f"{class_name} with epsilon {chosen['epsilon']} and learning rate {chosen['learning_rate']}, "
-                    f"on {describe_town(town)},")
             tolerance = LEARNING_TOLERANCE[index]
             expect(mine >= theirs - tolerance, (
-                f"{what} earned a mean utility of {mine:.3f} over trials {trials // 2 + 1}-{trials}; the reference "
-                f"earns {theirs:.3f} (V*({start}) = {optimal.values[start]:.3f}); more than {tolerance} below it "
-                "means the agent is not learning"))
-            best = optimal.policy[start]
-            expect(share >= FIRST_ACTION_FLOOR, (
-                f"{what} chose {best!r} in state {start} at the start of {share:.0%} of trials "
-                f"{trials // 2 + 1}-{trials}; there pi*({start}) = {best!r}, which an agent that has learnt it "
-                f"chooses about {1 - chosen['epsilon'] / 2:.0%} of the time (at least {FIRST_ACTION_FLOOR:.0%} is "
-                "expected): the agent's choices must come from what it learnt in this town"))
+                f"{what}, on {describe_town(town)}, earned a mean utility of {mine:.3f} over trials "
+                f"{trials // 2 + 1}-{trials}; the reference earns {theirs:.3f} (V*({start}) = "
+                f"{optimal.values[start]:.3f}); more than {tolerance} below it means the agent is not learning"))
+            shares.append((share, f"{share:.0%} of them on {describe_town(town)}, where pi*({start}) = "
+                                  f"{optimal.policy[start]!r}"))
             if class_name == "QLearning":
-                expect_greedy(agent, town, optimal.policy if index == 1 else {start: best}, optimal.policy, trials)
+                checked = optimal.policy if index == 1 else {start: optimal.policy[start]}
+                expect_greedy(agent, town, checked, optimal.policy, trials)
+        expect(sum(share for share, _ in shares) >= FIRST_ACTION_FLOOR, (
+            f"{what} took pi*'s action at the start of trials {trials // 2 + 1}-{trials}: "
+            f"{' and '.join(text for _, text in shares)}; "
+            f"an agent that learnt each town's pi* takes it about {1 - chosen['epsilon'] / 2:.0%} of the time in each "
+            f"(together at least {FIRST_ACTION_FLOOR:.0%} is expected), one whose choices ignore the rewards 100% "
+            "together: the agent's choices must come from what it learnt in each town"))
 
 
 def expect_greedy(agent: Agent, town, checked: dict, policy: dict, trials: int) -> None:

@@ -19,7 +19,6 @@ import random
 
 from rlcourse import FlakyTramMDP
 
-from ..replies import valid_action
 from ..session import Session
 from .common import (
     Failed,
@@ -34,6 +33,7 @@ from .common import (
 from .ps1_learning import REFERENCE_HELPERS, check_learning, mean_late_utility  # noqa: F401 (used by tests)
 from .ps1_scripts import (
     MDP,
+    action_in,
     distinct_q,
     feed,
     max_is_telling,
@@ -93,7 +93,7 @@ def expect_own_generator(student: Session, class_name: str, rng: random.Random) 
     states = two_action_states(town)
     calls = [(states[i % len(states)],) for i in range(SAME_SEED_CALLS)]
     expect_same_seed_alike(student, class_name, settings, "get_action", calls,
-                           returns=valid_action([MDP.WALK, MDP.TRAM]), prepare=lambda agent: write_q_table(agent, q))
+                           returns=action_in([MDP.WALK, MDP.TRAM]), prepare=lambda agent: write_q_table(agent, q))
 
 
 def check_epsilon_greedy(student: Session, reference: Session, rng: random.Random) -> None:
@@ -118,7 +118,7 @@ def check_epsilon_greedy(student: Session, reference: Session, rng: random.Rando
             if town.is_end(state):
                 continue
             valid = town.actions(state)
-            chosen = agent.calls("get_action", [(state,)] * calls_per_state, returns=valid_action(valid))
+            chosen = agent.calls("get_action", [(state,)] * calls_per_state, returns=action_in(valid))
             greedy = max(valid, key=lambda a: q[(state, a)])
             for action in valid:
                 p = epsilon / len(valid) + (1 - epsilon if action == greedy else 0.0)
@@ -204,7 +204,7 @@ def check_sarsa(student: Session, reference: Session, rng: random.Random) -> Non
         greedy_taken, steps = [], 0
         while len(greedy_taken) < SARSA_POOLED_CHOICES and steps < 2000:
             state = town.start_state()
-            action = agent.call("get_action", state, returns=valid_action(town.actions(state)))
+            action = agent.call("get_action", state, returns=action_in(town.actions(state)))
             before = q_table(agent, town)
             while not town.is_end(state):
                 step = (state, action) + random_rollout_step(town, rng, state, action)
