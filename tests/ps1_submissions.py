@@ -146,6 +146,37 @@ MUTANTS = [
         add_code_cell(QL, EXPLORE_AROUND_PI_STAR),), ("learning",)),
     Mutant("agents that explore around walking, learning Q but choosing blind", (
         add_code_cell(QL, EXPLORE_AROUND_WALKING),), ("learning",)),
+    # More one-bug agents, as other students write them.
+    Mutant("epsilon-greedy exploring only among the other actions", (
+        Edit(EPS, "return self.rng.choice(actions)",
+             "best = max(actions, key=lambda action: self.q_value(state, action))\n"
+             "            others = [a for a in actions if a != best]\n"
+             "            return self.rng.choice(others) if others else best"),), ("epsilon_greedy",)),
+    Mutant("Monte Carlo discounting from the start of the rollout", (
+        Edit(MC, "        utilities.reverse()\n",
+             "        utilities.reverse()\n"
+             "        utilities = [sum(self.discount ** k * r for k, (_, _, r) in enumerate(self.rollout) if k >= t)\n"
+             "                     for t in range(len(self.rollout))]\n"),), ("monte_carlo",)),
+    Mutant("Monte Carlo utility without the step's own reward", (
+        Edit(MC, "            utility = step_reward + self.discount * utility\n            utilities.append(utility)",
+             "            utilities.append(self.discount * utility)\n"
+             "            utility = step_reward + self.discount * utility"),), ("monte_carlo",)),
+    Mutant("SARSA that forgets to commit to a'", (
+        Edit(SARSA, "            self.next_action = next_action\n", ""),), ("sarsa",)),
+    Mutant("SARSA drawing a' from the random module", (
+        Edit(SARSA, "next_action = super().get_action(next_state)",
+             "next_action = (random.choice(self.actions(next_state)) if random.random() < self.epsilon else\n"
+             "                           max(self.actions(next_state), key=lambda a: self.Q[(next_state, a)]))"),),
+        ("sarsa",)),
+    Mutant("Q-learning maximum over the actions of the state left", (
+        Edit(QL, "best_next = max(self.Q[(next_state, a)] for a in self.actions(next_state))",
+             "best_next = max(self.Q[(next_state, a)] for a in self.actions(state))"),), ("q_learning",)),
+    Mutant("Q-learning with a learning rate that decays with the visits", (
+        Edit(QL, "        self.Q[(state, action)] += self.learning_rate * (target - self.Q[(state, action)])",
+             "        self.visits = getattr(self, 'visits', {})\n"
+             "        self.visits[(state, action)] = self.visits.get((state, action), 0) + 1\n"
+             "        rate = self.learning_rate / self.visits[(state, action)]\n"
+             "        self.Q[(state, action)] += rate * (target - self.Q[(state, action)])"),), ("q_learning",)),
 ]
 
 # A correct solution written differently: Q in nested dicts behind overridden
@@ -224,8 +255,324 @@ VARIANT = Submission("variant", edits=[
     replace_answer(SARSA, VARIANT_SARSA), replace_answer(QL, VARIANT_QL),
 ])
 
+# More correct agents, as other students write them.
+
+# numpy: a row of Q-values per state, q_value answers a numpy float; Monte Carlo forwards
+# with the discounted sums computed from the rewards; Q-learning with np.max.
+NUMPY_ROWS = '''import numpy as np
+
+class EpsilonGreedyAgent(TabularAgent):
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.rows = {}
+
+    def row(self, state):
+        if state not in self.rows:
+            self.rows[state] = np.zeros(len(self.actions(state)))
+        return self.rows[state]
+
+    def q_value(self, state, action):
+        return self.row(state)[self.actions(state).index(action)]
+
+    def set_q_value(self, state, action, value):
+        self.row(state)[self.actions(state).index(action)] = value
+
+    def get_action(self, state):
+        actions = self.actions(state)
+        if self.rng.random() < self.epsilon:
+            return actions[self.rng.randrange(len(actions))]
+        return actions[int(np.argmax(self.row(state)))]
+
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        pass
+'''
+NUMPY_MC = '''class ModelFreeMonteCarlo(EpsilonGreedyAgent):
+    def __init__(self, actions, discount, epsilon=0.4, learning_rate=0.1, seed=0):
+        super().__init__(actions, discount, epsilon, learning_rate, seed)
+        self.rollout = []
+
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        self.rollout.append((state, action, reward))
+        if not is_end:
+            return
+        rewards = np.array([r for _, _, r in self.rollout])
+        for t, (s, a, _) in enumerate(self.rollout):
+            u = float(np.sum(rewards[t:] * self.discount ** np.arange(len(rewards) - t)))
+            old = self.q_value(s, a)
+            self.set_q_value(s, a, old + self.learning_rate * (u - old))
+        self.rollout = []
+'''
+NUMPY_QL = '''class QLearning(EpsilonGreedyAgent):
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        target = reward if is_end else reward + self.discount * np.max(self.row(next_state))
+        self.set_q_value(state, action, self.q_value(state, action) + self.learning_rate * (target - self.q_value(state, action)))
+'''
+NUMPY_SARSA = '''class SARSA(EpsilonGreedyAgent):
+    def __init__(self, actions, discount, epsilon=0.4, learning_rate=0.1, seed=0):
+        super().__init__(actions, discount, epsilon, learning_rate, seed)
+        self.next_action = None
+
+    def get_action(self, state):
+        if self.next_action is not None:
+            action, self.next_action = self.next_action, None
+            return action
+        return super().get_action(state)
+
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        target = reward
+        if not is_end:
+            self.next_action = super().get_action(next_state)
+            target = target + self.discount * self.q_value(next_state, self.next_action)
+        self.set_q_value(state, action, self.q_value(state, action) + self.learning_rate * (target - self.q_value(state, action)))
+'''
+
+# q_value answers a 0-d numpy array; choices drawn with rng.choices and rng.sample;
+# Monte Carlo backwards, each update as it goes; SARSA chooses a' through get_action.
+ZERO_D = '''import numpy as np
+
+class EpsilonGreedyAgent(TabularAgent):
+    def q_value(self, state, action):
+        return np.asarray(self.Q[(state, action)])
+
+    def get_action(self, state):
+        actions = list(self.actions(state))
+        if self.rng.uniform(0.0, 1.0) < self.epsilon:
+            return self.rng.sample(actions, 1)[0]
+        best = actions[0]
+        for action in actions[1:]:
+            if self.Q[(state, action)] > self.Q[(state, best)]:
+                best = action
+        return best
+
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        return None
+'''
+ZERO_D_MC = '''class ModelFreeMonteCarlo(EpsilonGreedyAgent):
+    def __init__(self, actions, discount, epsilon=0.4, learning_rate=0.1, seed=0):
+        super().__init__(actions, discount, epsilon, learning_rate, seed)
+        self.states, self.chosen, self.rewards = [], [], []
+
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        self.states.append(state)
+        self.chosen.append(action)
+        self.rewards.append(reward)
+        if is_end:
+            g = 0.0
+            while self.rewards:
+                g = self.rewards.pop() + self.discount * g
+                key = (self.states.pop(), self.chosen.pop())
+                self.Q[key] = (1 - self.learning_rate) * self.Q[key] + self.learning_rate * g
+'''
+ZERO_D_SARSA = '''class SARSA(EpsilonGreedyAgent):
+    def __init__(self, actions, discount, epsilon=0.4, learning_rate=0.1, seed=0):
+        super().__init__(actions, discount, epsilon, learning_rate, seed)
+        self.next_action = None
+
+    def get_action(self, state):
+        if self.next_action is None:
+            return super().get_action(state)
+        action = self.next_action
+        self.next_action = None
+        return action
+
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        self.next_action = None
+        target = reward
+        if not is_end:
+            a_next = self.get_action(next_state)
+            target = reward + self.discount * self.Q[(next_state, a_next)]
+            self.next_action = a_next
+        self.Q[(state, action)] = self.Q[(state, action)] + self.learning_rate * (target - self.Q[(state, action)])
+'''
+ZERO_D_QL = '''class QLearning(EpsilonGreedyAgent):
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        best = 0.0
+        if not is_end:
+            best = -float("inf")
+            for a in self.actions(next_state):
+                best = max(best, self.Q[(next_state, a)])
+        self.Q[(state, action)] += self.learning_rate * (reward + self.discount * best - self.Q[(state, action)])
+'''
+
+# Plain Python with other habits: greedy first, then an exploration coin compared the
+# other way round; Monte Carlo with a nested sum of discounted rewards; SARSA storing
+# a' in a dict keyed by state; Q-learning written as (1 - eta) Q + eta target.
+OTHER_HABITS = '''class EpsilonGreedyAgent(TabularAgent):
+    def get_action(self, state):
+        actions = self.actions(state)
+        greedy = sorted(actions, key=lambda a: self.Q[(state, a)], reverse=True)[0]
+        if self.rng.random() >= self.epsilon:
+            return greedy
+        return self.rng.choice(actions)
+
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        pass
+'''
+OTHER_HABITS_MC = '''class ModelFreeMonteCarlo(EpsilonGreedyAgent):
+    def __init__(self, actions, discount, epsilon=0.4, learning_rate=0.1, seed=0):
+        super().__init__(actions, discount, epsilon, learning_rate, seed)
+        self.rollout = []
+
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        self.rollout += [(state, action, reward)]
+        if is_end:
+            n = len(self.rollout)
+            for t in range(n):
+                u = 0.0
+                for k in range(t, n):
+                    u += self.discount ** (k - t) * self.rollout[k][2]
+                key = self.rollout[t][:2]
+                self.Q[key] += self.learning_rate * (u - self.Q[key])
+            del self.rollout[:]
+'''
+OTHER_HABITS_SARSA = '''class SARSA(EpsilonGreedyAgent):
+    def __init__(self, actions, discount, epsilon=0.4, learning_rate=0.1, seed=0):
+        super().__init__(actions, discount, epsilon, learning_rate, seed)
+        self.next_action = None
+        self.planned = {}
+
+    def get_action(self, state):
+        if state in self.planned:
+            return self.planned.pop(state)
+        return EpsilonGreedyAgent.get_action(self, state)
+
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        self.planned.clear()
+        if is_end:
+            target = reward
+        else:
+            self.planned[next_state] = EpsilonGreedyAgent.get_action(self, next_state)
+            self.next_action = self.planned[next_state]
+            target = reward + self.discount * self.Q[(next_state, self.planned[next_state])]
+        self.Q[(state, action)] += self.learning_rate * (target - self.Q[(state, action)])
+'''
+OTHER_HABITS_QL = '''class QLearning(EpsilonGreedyAgent):
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        nexts = [] if is_end else [self.Q[(next_state, a)] for a in self.actions(next_state)]
+        target = reward + self.discount * (max(nexts) if nexts else 0.0)
+        self.Q[(state, action)] = (1 - self.learning_rate) * self.Q[(state, action)] + self.learning_rate * target
+'''
+
+# Q in a dict of dicts built lazily; the explore coin drawn only when there is a choice
+# to make (one valid action: no random number at all); Monte Carlo utilities with
+# itertools.accumulate over the reversed rewards.
+LAZY = '''import itertools
+
+class EpsilonGreedyAgent(TabularAgent):
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.q = {}
+
+    def q_value(self, state, action):
+        return self.q.get(state, {}).get(action, 0.0)
+
+    def set_q_value(self, state, action, value):
+        self.q.setdefault(state, {})[action] = value
+
+    def get_action(self, state):
+        actions = self.actions(state)
+        if len(actions) == 1:
+            return actions[0]
+        if self.rng.random() < self.epsilon:
+            return self.rng.choice(actions)
+        return max(actions, key=lambda a: self.q_value(state, a))
+
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        pass
+'''
+LAZY_MC = '''class ModelFreeMonteCarlo(EpsilonGreedyAgent):
+    def __init__(self, actions, discount, epsilon=0.4, learning_rate=0.1, seed=0):
+        super().__init__(actions, discount, epsilon, learning_rate, seed)
+        self.rollout = []
+
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        self.rollout.append((state, action, reward))
+        if not is_end:
+            return
+        rewards = [r for _, _, r in reversed(self.rollout)]
+        us = list(itertools.accumulate(rewards, lambda u, r: r + self.discount * u))[::-1]
+        for (s, a, _), u in zip(self.rollout, us):
+            self.set_q_value(s, a, self.q_value(s, a) + self.learning_rate * (u - self.q_value(s, a)))
+        self.rollout = []
+'''
+LAZY_SARSA = '''class SARSA(EpsilonGreedyAgent):
+    def __init__(self, actions, discount, epsilon=0.4, learning_rate=0.1, seed=0):
+        super().__init__(actions, discount, epsilon, learning_rate, seed)
+        self.next_action = None
+
+    def get_action(self, state):
+        action, self.next_action = self.next_action, None
+        return action if action is not None else super().get_action(state)
+
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        future = 0.0
+        if not is_end:
+            self.next_action = super().get_action(next_state)
+            future = self.q_value(next_state, self.next_action)
+        old = self.q_value(state, action)
+        self.set_q_value(state, action, old + self.learning_rate * (reward + self.discount * future - old))
+'''
+LAZY_QL = '''class QLearning(EpsilonGreedyAgent):
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        future = 0.0 if is_end else max(self.q_value(next_state, a) for a in self.actions(next_state))
+        old = self.q_value(state, action)
+        self.set_q_value(state, action, old + self.learning_rate * (reward + self.discount * future - old))
+'''
+
+# Q-values kept as floats in a plain dict with tuple keys, exploration by an index drawn
+# with randint, and a SARSA that picks a' by hand (not through get_action).
+BY_HAND = '''class EpsilonGreedyAgent(TabularAgent):
+    def get_action(self, state):
+        actions = self.actions(state)
+        explore = self.rng.random() < self.epsilon
+        if explore:
+            return actions[self.rng.randint(0, len(actions) - 1)]
+        values = {a: self.q_value(state, a) for a in actions}
+        return max(values, key=values.get)
+
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        pass
+'''
+BY_HAND_SARSA = '''class SARSA(EpsilonGreedyAgent):
+    def __init__(self, actions, discount, epsilon=0.4, learning_rate=0.1, seed=0):
+        super().__init__(actions, discount, epsilon, learning_rate, seed)
+        self.next_action = None
+
+    def get_action(self, state):
+        if self.next_action is not None:
+            action, self.next_action = self.next_action, None
+            return action
+        return super().get_action(state)
+
+    def choose(self, state):
+        actions = self.actions(state)
+        if self.rng.random() < self.epsilon:
+            return actions[self.rng.randint(0, len(actions) - 1)]
+        return max(actions, key=lambda a: self.Q[(state, a)])
+
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        if is_end:
+            self.Q[(state, action)] += self.learning_rate * (reward - self.Q[(state, action)])
+            return
+        self.next_action = self.choose(next_state)
+        target = reward + self.discount * self.Q[(next_state, self.next_action)]
+        self.Q[(state, action)] += self.learning_rate * (target - self.Q[(state, action)])
+'''
+
+NEW_VARIANTS = [
+    Submission("numpy_rows", edits=[replace_answer(EPS, NUMPY_ROWS), replace_answer(MC, NUMPY_MC),
+                                    replace_answer(SARSA, NUMPY_SARSA), replace_answer(QL, NUMPY_QL)]),
+    Submission("zero_d_arrays", edits=[replace_answer(EPS, ZERO_D), replace_answer(MC, ZERO_D_MC),
+                                       replace_answer(SARSA, ZERO_D_SARSA), replace_answer(QL, ZERO_D_QL)]),
+    Submission("other_habits", edits=[replace_answer(EPS, OTHER_HABITS), replace_answer(MC, OTHER_HABITS_MC),
+                                      replace_answer(SARSA, OTHER_HABITS_SARSA), replace_answer(QL, OTHER_HABITS_QL)]),
+    Submission("lazy_nested_dicts", edits=[replace_answer(EPS, LAZY), replace_answer(MC, LAZY_MC),
+                                           replace_answer(SARSA, LAZY_SARSA), replace_answer(QL, LAZY_QL)]),
+    Submission("by_hand", edits=[replace_answer(EPS, BY_HAND), replace_answer(SARSA, BY_HAND_SARSA)]),
+]
+
 # Every correct agent written another way: each must get full marks under every seed.
-VARIANTS = [VARIANT]
+VARIANTS = [VARIANT] + NEW_VARIANTS
 
 
 def mutant_submission(mutant: Mutant) -> Submission:

@@ -19,6 +19,7 @@ import random
 
 from rlcourse import FlakyTramMDP
 
+from ..replies import ANYTHING
 from ..session import Session
 from .common import (
     Failed,
@@ -94,6 +95,40 @@ def expect_own_generator(student: Session, class_name: str, rng: random.Random) 
     calls = [(states[i % len(states)],) for i in range(SAME_SEED_CALLS)]
     expect_same_seed_alike(student, class_name, settings, "get_action", calls,
                            returns=action_in([MDP.WALK, MDP.TRAM]), prepare=lambda agent: write_q_table(agent, q))
+
+
+def expect_sarsa_commits_alike(student: Session, rng: random.Random) -> None:
+    """Two SARSA agents built with the same seed (and the same Q-values), fed the same
+    steps, commit to the same next actions: a' too comes from the agent's own generator.
+    Each agent takes all its steps in one round trip (feedback, then get_action(s')), the
+    first before the second; the miss rate is that of the same-seed calls above."""
+    town = script_town(rng)
+    settings = agent_settings(rng, town, epsilon=0.5)
+    q = distinct_q(town, rng)
+    choices = two_action_states(town)
+    steps = []
+    while len(steps) < SAME_SEED_CALLS:
+        state = rng.choice(choices)
+        action = rng.choice(town.actions(state))
+        next_state = 2 * state if action == town.TRAM else state + 1
+        if next_state in choices:
+            steps.append((state, action, float(rng.randint(-5, 3)), next_state, False))
+    agents = [student.new("SARSA", **settings) for _ in range(2)]
+    for agent in agents:
+        write_q_table(agent, q)
+    committed = []
+    for agent in agents:
+        requests = [request for step in steps for request in (
+            agent.request("incorporate_feedback", *step, returns=ANYTHING),
+            agent.request("get_action", step[3], returns=action_in(town.actions(step[3]))))]
+        committed.append(agent.session.batch(requests)[1::2])
+    differ = next((i for i, (a, b) in enumerate(zip(*committed)) if a != b), None)
+    if differ is not None:
+        raise Failed(
+            f"two SARSA agents built with the same seed ({settings['seed']}) and fed the same feedback committed to "
+            f"different next actions (after step {differ + 1} of {len(steps)}, {describe_step(steps[differ])}: "
+            f"{committed[0][differ]!r}, then {committed[1][differ]!r}); choose a' with the agent's own generator "
+            "(self.rng, as super().get_action does), never with the random module")
 
 
 def check_epsilon_greedy(student: Session, reference: Session, rng: random.Random) -> None:
@@ -186,15 +221,17 @@ SARSA_POOLED_CHOICES = 100
 def check_sarsa(student: Session, reference: Session, rng: random.Random) -> None:
     """Q(s, a) <- Q(s, a) + eta (r + gamma Q(s', a') - Q(s, a)), where a' is the action
     the agent then takes in s' (target r at the end); no other Q-value moves; the a' it
-    commits to is epsilon-greedy with its Q before the step; the agent's own generator.
+    commits to is epsilon-greedy with its Q before the step; its choices, a' included,
+    come from the agent's own generator.
 
     The committed a' in states with two valid actions (whose greedy action the update
     did not change), pooled over the steps, is greedy a Binomial(n, 1 - epsilon/2) number
     of times (n = 100). Exact binomial tails: a correct agent is outside the bounds with
-    probability under 1e-8; an agent that commits to the greedy a' (n of n) is outside them
-    under every seed, with epsilon 1 (bounds 26..74) and with epsilon 0.4 (66..94): miss 0.
-    Against the max target instead of Q(s', a'): each such step with epsilon 1 shows it
-    with probability 1/2, and a round takes 100 of them: miss 2^-100."""
+    probability 4.3e-9 (epsilon 1, bounds 22..78) or 4.4e-9 (epsilon 0.4, bounds 55..99);
+    an agent that commits to the greedy a' (100 of 100) is outside both under every seed:
+    miss 0. Against the max target instead of Q(s', a'): each pooled step with epsilon 1
+    shows it with probability 1/2 (the two Q-values of s' start at least 0.25 apart), and
+    the round pools 100 of them: miss about 2^-100."""
     for epsilon in (1.0, 0.4):
         town = script_town(rng)
         settings = agent_settings(rng, town, epsilon=epsilon)
@@ -231,6 +268,9 @@ def check_sarsa(student: Session, reference: Session, rng: random.Random) -> Non
                     )
                 state, action, before = next_state, next_action, after
                 steps += 1
+        expect(len(greedy_taken) >= SARSA_POOLED_CHOICES, (
+            f"SARSA({describe_settings(settings)}): in {steps} steps, only {len(greedy_taken)} led to a state with two "
+            "valid actions whose greedy action the update left alone; the test needs more"))
         p = 1 - epsilon / 2
         expect_frequency(greedy_taken, len(greedy_taken), True, p, lambda count, lo, hi: (
             f"SARSA({describe_settings(settings)}) committed to the greedy next action a' (the valid action with the "
@@ -238,6 +278,7 @@ def check_sarsa(student: Session, reference: Session, rng: random.Random) -> Non
             f"valid actions; epsilon-greedy chooses it with probability {p:g}, so between {lo} and {hi} times is "
             "expected. Choose a' epsilon-greedily, exploring too."))
     expect_own_generator(student, "SARSA", rng)
+    expect_sarsa_commits_alike(student, rng)
 
 
 def random_rollout_step(town: FlakyTramMDP, rng: random.Random, state, action) -> tuple:
