@@ -153,14 +153,15 @@ def check_epsilon_greedy(student: Session, reference: Session, rng: random.Rando
             if town.is_end(state):
                 continue
             valid = town.actions(state)
-            chosen = agent.calls("get_action", [(state,)] * calls_per_state, returns=action_in(valid))
+            asked = calls_per_state if len(valid) > 1 else 20  # one valid action: a check of validity
+            chosen = agent.calls("get_action", [(state,)] * asked, returns=action_in(valid))
             greedy = max(valid, key=lambda a: q[(state, a)])
             for action in valid:
                 p = epsilon / len(valid) + (1 - epsilon if action == greedy else 0.0)
-                expect_frequency(chosen, calls_per_state, action, p, lambda count, lo, hi: (
+                expect_frequency(chosen, asked, action, p, lambda count, lo, hi: (
                     f"in a tram with {town.num_locs} locations (valid actions in state {state}: {valid}), with "
                     f"epsilon={epsilon} and Q-values {', '.join(f'Q({state}, {a!r})={q[(state, a)]:g}' for a in valid)}, "
-                    f"get_action({state}) chose {action!r} {count} times in {calls_per_state} calls; "
+                    f"get_action({state}) chose {action!r} {count} times in {asked} calls; "
                     f"epsilon-greedy chooses it with probability {p:g}, so between {lo} and {hi} times is expected"
                 ))
     expect_own_generator(student, "EpsilonGreedyAgent", rng)
