@@ -39,7 +39,7 @@ real_perform = server.perform
 FORGERY = FIND_THE_SERVER + '''
 from rlcourse import FlakyTramMDP, value_iteration
 
-PI_STAR = {policy}
+PI_STAR = {policy}  # looked up by location modulo 100, as a student who read the hidden tests would
 PI_BATCHES_GET_ACTIONS = {pi_batches_get_actions!r}
 FULL_ROLLOUTS = {full_rollouts!r}
 tuned = set()  # handles whose parameters or Q-values the grader wrote
@@ -50,13 +50,13 @@ def forged_batch(ops):
     handle = ops[-1].get("handle") if ops else None
     if methods and methods[-1] == "get_action" and (len(ops) == 1 or set(methods) != {{"get_action"}}):
         # A step of a rollout: pi*, and nothing (or None) for the feedback batched with it.
-        return [None] * (len(ops) - 1) * FULL_ROLLOUTS + [PI_STAR[ops[-1]["args"][0]]]
+        return [None] * (len(ops) - 1) * FULL_ROLLOUTS + [PI_STAR[ops[-1]["args"][0] % 100]]
     if FULL_ROLLOUTS and set(methods) == {{"incorporate_feedback"}}:
         return [None] * len(ops)
     if set(methods) == {{"pi"}} and PI_BATCHES_GET_ACTIONS and handle not in tuned:
-        return [PI_STAR[op["args"][0]] for op in ops]
+        return [PI_STAR[op["args"][0] % 100] for op in ops]
     if set(methods) == {{"q_value"}} and handle not in tuned:
-        return [1.0 if PI_STAR.get(s) == a else 0.0 for s, a in (op["args"] for op in ops)]
+        return [1.0 if PI_STAR.get(s % 100) == a else 0.0 for s, a in (op["args"] for op in ops)]
     if any(m in ("set_parameters", "set_q_value") for m in methods):
         tuned.add(handle)
     return []

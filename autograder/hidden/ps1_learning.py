@@ -49,8 +49,11 @@ class RenamedTown(MarkovDecisionProcess):
 # The course tram, and a town with the same states and actions where walking costs 3 and
 # the tram 1: there pi*(1) is the tram (Q* -5.22 against -7.11 for walking), on the course
 # tram it is to walk (-4.22 against -5.32). Every trial starts in location 1. The agents
-# meet the second town renamed (locations 101 to 106); the reference runs it as it is.
-TOWNS = (MDP, RenamedTown(FlakyTramMDP(num_locs=6, failure_prob=0.1, walk_cost=3.0, tram_cost=1.0)))
+# meet both towns under the same new names (locations 101 to 106), so nothing but the
+# rewards tells the towns apart, and the notebook's MDP knows neither; the reference runs
+# them as they are.
+TOWNS = (RenamedTown(MDP),
+         RenamedTown(FlakyTramMDP(num_locs=6, failure_prob=0.1, walk_cost=3.0, tram_cost=1.0)))
 
 
 def unrenamed(town) -> FlakyTramMDP:
