@@ -3,15 +3,21 @@ one-hot features, in torch.
 
 Every part judges behaviour, never one implementation:
 - `epsilon_greedy`: the greedy policy `pi` and the frequencies of `get_action` against
-  the epsilon-greedy probabilities, from parameters the test writes into the agent;
+  the epsilon-greedy probabilities, from parameters the test writes into the agent, and
+  two agents built with the same seed choosing alike;
 - `update`: the parameters after every step of scripted rollouts, against the
   semi-gradient SGD step worked out here from the parameters before the step (from the
   constructor's initialisation, which must be the reference's, and from parameters the
   test writes), and the Q-values at the end;
-- `learning`: the agent on the flaky tram, against the reference agent.
+- `learning`: the agent in two towns with the same states and actions but other fares,
+  against the reference agent, and its greedy action against each town's pi* where
+  the towns' pi* differ.
 
-The agent's parameters travel through the locked accessors `get_parameters` and
-`set_parameters`, its Q-values through the locked `q_value`.
+The first two parts build their agents for a town with more locations than the
+notebook's `mdp` (ps2_model.py), so an agent that reads that MDP shows it. The agent's
+parameters travel through the locked accessors `get_parameters` and `set_parameters`,
+its Q-values through the locked `q_value`. An action may come back as any str (a numpy
+str too) that holds a valid action's name.
 """
 
 from __future__ import annotations
@@ -21,84 +27,53 @@ import statistics
 
 from rlcourse import FlakyTramMDP, simulate, value_iteration
 
-from ..replies import ANYTHING, FINITE_NUMBER, Returns, list_of, one_of, record, valid_action
-from ..session import Agent, RemoteAgent, Session
+from ..replies import ANYTHING, FINITE_NUMBER
+from ..session import Agent, Session
 from .common import (
     Failed,
     Part,
-    expect_frequency,
     close,
     describe_step,
     expect,
+    expect_frequency,
+    expect_same_seed_alike,
     scripted_rollout,
     state_action_pairs,
     tram_action_table,
 )
+from .ps2_model import (
+    ACTION_NAMES,
+    FLOAT32_TOLERANCE,
+    NamedActionAgent,
+    action_name,
+    describe_pair,
+    expected_step,
+    feature_index,
+    is_decisive,
+    num_features,
+    parameters,
+    parameters_reply,
+    q_of,
+    random_parameters,
+    same_parameters,
+    town,
+    valid_name,
+)
 
-MDP = FlakyTramMDP(num_locs=6, failure_prob=0.1)
-ACTION_NAMES = ("walk", "tram")
-# The pairs in the order of the features: (1, walk), (1, tram), (2, walk), ..., (6, tram).
-FEATURE_PAIRS = [(s, a) for s in MDP.states() for a in ACTION_NAMES]
-NUM_FEATURES = len(FEATURE_PAIRS)
-VALID_PAIRS = state_action_pairs(MDP)
-NON_END_STATES = [s for s in MDP.states() if not MDP.is_end(s)]
-
-# The models are float32: a student's step and the one worked out here in float64 from the
-# same parameters agree to about 1e-7 relative; 1e-5 leaves room for any order of operations.
-FLOAT32_TOLERANCE = 1e-5
-
-
-def feature_index(state, action) -> int:
-    return (state - 1) * len(ACTION_NAMES) + ACTION_NAMES.index(action)
-
-
-def describe_pair(index: int) -> str:
-    state, action = FEATURE_PAIRS[index]
-    return f"({state}, {action!r})"
-
-
-# What the locked get_parameters returns.
-PARAMETERS = Returns(
-    f"{NUM_FEATURES} finite weights and a finite bias (did your code replace self.model, or make a parameter NaN "
-    "or infinite?)",
-    record({"weight": list_of(NUM_FEATURES, FINITE_NUMBER), "bias": FINITE_NUMBER}).accepts)
 # pi(state) is an action's name; whether it is the right, valid one is the part's to judge.
-AN_ACTION = one_of(ACTION_NAMES, f"an action, one of {list(ACTION_NAMES)}")
+AN_ACTION = action_name(ACTION_NAMES, "an action, one of")
 
 
-def parameters(value) -> tuple[list[float], float]:
-    """(weight, bias) from what `get_parameters` returned (a reply PARAMETERS accepted)."""
-    return [float(w) for w in value["weight"]], float(value["bias"])
+def read_parameters(agent: Agent, mdp: FlakyTramMDP) -> tuple[list[float], float]:
+    return parameters(agent.call("get_parameters", returns=parameters_reply(mdp)))
 
 
-def read_parameters(agent: Agent) -> tuple[list[float], float]:
-    return parameters(agent.call("get_parameters", returns=PARAMETERS))
-
-
-def q_of(weight: list[float], bias: float, state, action) -> float:
-    """Q_theta(s, a) = w . phi(s, a) + b for one-hot phi."""
-    return weight[feature_index(state, action)] + bias
-
-
-def random_parameters(rng: random.Random) -> tuple[list[float], float]:
-    """Weights that make no state's valid actions tie, and give every pair that is *not*
-    valid (the tram at 4 and 5, both pairs of the end state 6) a weight larger than any
-    valid one: an agent that looks at invalid actions, or past the end, then shows it."""
-    weight = [0.0] * NUM_FEATURES
-    for i, pair in enumerate(FEATURE_PAIRS):
-        if pair in VALID_PAIRS:
-            weight[i] = round(rng.uniform(-6.0, 0.0), 3) + 0.001 * i
-        else:
-            weight[i] = round(rng.uniform(2.0, 6.0), 3)
-    return weight, round(rng.uniform(-1.0, 1.0), 3)
-
-
-def agent_settings(rng: random.Random, **fixed) -> dict:
-    """Constructor arguments: a discount that is not 1 (so a missing discount shows), a
-    learning rate away from 1, a seed from the part's generator."""
+def agent_settings(mdp: FlakyTramMDP, rng: random.Random, **fixed) -> dict:
+    """Constructor arguments for `mdp`: a discount that is not 1 (so a missing discount
+    shows), a learning rate away from 1, a seed from the part's generator."""
     settings = dict(
-        actions=tram_action_table(MDP),
-        num_states=len(MDP.states()),
+        actions=tram_action_table(mdp),
+        num_states=len(mdp.states()),
         discount=rng.choice([0.5, 0.8, 0.9]),
         epsilon=0.4,
         learning_rate=rng.choice([0.1, 0.2, 0.3]),
@@ -109,72 +84,97 @@ def agent_settings(rng: random.Random, **fixed) -> dict:
 
 
 def describe_settings(settings: dict) -> str:
-    return ", ".join(f"{k}={v}" for k, v in settings.items() if k in ("discount", "epsilon", "learning_rate"))
+    return ", ".join(f"{k}={v}" for k, v in settings.items() if k in ("num_states", "discount", "epsilon",
+                                                                       "learning_rate"))
 
 
 # --- epsilon_greedy -------------------------------------------------------------
 
+# Each frequency check fails a correct agent with probability at most 1e-8 (exact binomial
+# tails, common.binomial_bounds); the part makes at most 3 x 10 of them, 3e-7 in all.
+# Its power, from the same exact tails, against the nearest plausible bugs (a town has at
+# least 4 states with two valid actions, each checked on 1000 calls):
+# - exploring with probability 1 - epsilon: at epsilon 0 it chooses the greedy action half
+#   the time, where every call must choose it (miss 2^-1000);
+# - exploring among the other actions only: at epsilon 1 it never chooses the greedy one,
+#   where 410 to 590 of 1000 are expected (miss 0); at epsilon 0.4 it chooses it with
+#   probability 0.6, where 725 to 869 are expected (miss 1e-16 per state);
+# - exploring with probability epsilon^2: 0.92 at epsilon 0.4 (miss 2.5e-8 per state,
+#   below 1e-30 over 4 states);
+# - exploring among every action: an invalid action at a state with one valid action,
+#   with probability 0.2 per call at epsilon 0.4 (miss 0.8^100 = 2e-10 per state).
+FREQUENCY_CALLS = 1000
+ONE_ACTION_CALLS = 100
+# Two agents with the same seed and epsilon 0.5 answer this many get_action calls at
+# states with two valid actions. A correct agent never fails (its answers are a function
+# of its seed). An agent that draws its exploring coin or its random action (or both) from
+# a generator the agents share answers each call like an independent agent, and two
+# independent answers agree with probability at most 0.75 (the coin differs with
+# probability 1/2, and then a random action is the greedy one with probability 1/2): the
+# miss rate is at most 0.75^100 = 3e-13. (Measured on 20000 simulated pairs of such agents:
+# the calls agreed at a rate of 0.64 with the coin shared, 0.75 with the action shared,
+# 0.63 with both; no pair agreed on all 100.)
+SAME_SEED_CALLS = 100
+
 
 def check_epsilon_greedy(student: Session, reference: Session, rng: random.Random) -> None:
     """pi is the greedy valid action; get_action takes a uniformly random valid action
-    with probability epsilon, else pi's; neither changes the parameters."""
-    # Where two actions are valid each frequency is checked on 1000 calls; where only one
-    # is, every call must return it, and 100 calls show an invalid choice well enough.
+    with probability epsilon, else pi's; neither changes the parameters; two agents built
+    with the same seed choose alike."""
+    mdp = town(rng)
+    non_end = [s for s in mdp.states() if not mdp.is_end(s)]
     for epsilon in (0.0, 1.0, 0.4):
-        settings = agent_settings(rng, epsilon=epsilon)
+        settings = agent_settings(mdp, rng, epsilon=epsilon)
         agent = student.new("EpsilonGreedyQ", **settings)
-        weight, bias = random_parameters(rng)
+        weight, bias = random_parameters(mdp, rng)
         agent.call("set_parameters", weight, bias, returns=ANYTHING)
-        q = {pair: q_of(weight, bias, *pair) for pair in VALID_PAIRS}
-        shown = lambda state: ", ".join(f"Q({state}, {a!r})={q[(state, a)]:.4g}" for a in MDP.actions(state))
-        greedy = {s: max(MDP.actions(s), key=lambda a: q[(s, a)]) for s in NON_END_STATES}
-        chosen = agent.calls("pi", [(s,) for s in NON_END_STATES], returns=AN_ACTION)
-        for state, action in zip(NON_END_STATES, chosen, strict=True):
-            expect(action == greedy[state], (
-                f"with {shown(state)}, pi({state}) returned {action!r}; it should return the valid action with the "
-                f"highest Q, {greedy[state]!r}"
-                + (" (the tram does not run there, whatever its weight)" if len(MDP.actions(state)) == 1 else "")
-            ))
-        for state in NON_END_STATES:
-            valid = MDP.actions(state)
-            calls_per_state = 1000 if len(valid) > 1 else 100
-            chosen = agent.calls("get_action", [(state,)] * calls_per_state, returns=valid_action(valid))
+        q = {pair: q_of(weight, bias, *pair) for pair in state_action_pairs(mdp)}
+        shown = lambda state: ", ".join(f"Q({state}, {a!r})={q[(state, a)]:.4g}" for a in mdp.actions(state))
+        about = f"In a town of {len(mdp.states())} locations (num_states={len(mdp.states())}), with {{}}"
+        greedy = {s: max(mdp.actions(s), key=lambda a: q[(s, a)]) for s in non_end}
+        chosen = agent.calls("pi", [(s,) for s in non_end], returns=AN_ACTION)
+        for state, action in zip(non_end, chosen, strict=True):
+            expect(action == greedy[state], about.format(shown(state)) + (
+                f", pi({state}) returned {action!r}; it should return the valid action with the highest Q, "
+                f"{greedy[state]!r} (the valid actions are self.actions({state}) = {mdp.actions(state)})"))
+        for state in non_end:
+            valid = mdp.actions(state)
+            asked = FREQUENCY_CALLS if len(valid) > 1 else ONE_ACTION_CALLS
+            chosen = agent.calls("get_action", [(state,)] * asked, returns=valid_name(valid))
             for action in valid:
                 p = epsilon / len(valid) + (1 - epsilon if action == greedy[state] else 0.0)
-                expect_frequency(chosen, calls_per_state, action, p, lambda count, lo, hi: (
-                    f"with epsilon={epsilon} and {shown(state)}, get_action({state}) chose {action!r} {count} times in "
-                    f"{calls_per_state} calls; epsilon-greedy chooses it with probability {p:g}, so between {lo} and "
-                    f"{hi} times is expected"
-                ))
-        after_weight, after_bias = read_parameters(agent)
-        expect(all(close(a, b, FLOAT32_TOLERANCE) for a, b in zip(after_weight + [after_bias], weight + [bias],
-                                                                  strict=True)),
+                expect_frequency(chosen, asked, action, p, lambda count, lo, hi: about.format(
+                    f"epsilon={epsilon} and {shown(state)}") + (
+                    f", get_action({state}) chose {action!r} {count} times in {asked} calls; epsilon-greedy "
+                    f"chooses it with probability {p:g}, so between {lo} and {hi} times is expected"))
+        expect(same_parameters(read_parameters(agent, mdp), (weight, bias)),
                "calling pi and get_action changed the parameters; choosing an action must not train the model")
+    two_actions = [s for s in non_end if len(mdp.actions(s)) > 1]
+    weight, bias = random_parameters(mdp, rng)
+    expect_same_seed_alike(
+        student, "EpsilonGreedyQ", agent_settings(mdp, rng, epsilon=0.5), "get_action",
+        [(two_actions[i % len(two_actions)],) for i in range(SAME_SEED_CALLS)], valid_name(ACTION_NAMES),
+        prepare=lambda agent: agent.call("set_parameters", weight, bias, returns=ANYTHING))
 
 
 # --- update: the semi-gradient step, worked out from the parameters before it ----------
 
-
-def expected_step(weight: list[float], bias: float, step: tuple, gamma: float, eta: float):
-    """The parameters after one SGD step on 0.5 (Q(s, a) - target)^2 with a constant target,
-    and the target itself."""
-    state, action, reward, next_state, is_end = step
-    if is_end:
-        target = reward
-    else:
-        target = reward + gamma * max(q_of(weight, bias, next_state, a) for a in MDP.actions(next_state))
-    error = q_of(weight, bias, state, action) - target
-    new_weight = list(weight)
-    new_weight[feature_index(state, action)] -= eta * error
-    return new_weight, bias - eta * error, target
+# The scripted rollouts of each round go on until this many of their steps are decisive
+# (ps2_model.is_decisive): a target from any next action but the greedy one differs there.
+# A Q-learner that bootstraps from a next action drawn epsilon-greedily (the nearest
+# plausible bug) agrees with the correct step until its first decisive step that draws
+# the other action; with epsilon 1 each decisive step draws it with probability 1/2, so
+# each of the two rounds with epsilon 1 misses it with probability 2^-30 = 9.3e-10 (both:
+# 9e-19). Every other check here is exact arithmetic: a correct agent fails none.
+DECISIVE_STEPS = 30
 
 
-def diagnose(before, got, want, step, target) -> str:
+def diagnose(before, got, want, step, target, mdp) -> str:
     """What the step did differently, in terms of behaviour."""
     (w0, b0), (w1, b1), (w2, b2) = before, got, want
     state, action, reward, next_state, is_end = step
     own = feature_index(state, action)
-    moved = [i for i in range(NUM_FEATURES) if i != own and not close(w1[i], w0[i], FLOAT32_TOLERANCE)]
+    moved = [i for i in range(num_features(mdp)) if i != own and not close(w1[i], w0[i], FLOAT32_TOLERANCE)]
     lines = []
     for i in [own] + moved:
         if not close(w1[i], w2[i], FLOAT32_TOLERANCE):
@@ -182,7 +182,10 @@ def diagnose(before, got, want, step, target) -> str:
                          f"(it was {w0[i]:.6g})")
     if not close(b1, b2, FLOAT32_TOLERANCE):
         lines.append(f"the bias became {b1:.6g}, but it should be {b2:.6g} (it was {b0:.6g})")
-    hint = (f"The target is {target:.6g}" + (" (the reward: the rollout ended)" if is_end else "")
+    bootstrap = "" if is_end else (
+        f"; the maximum is over self.actions({next_state}) = {mdp.actions(next_state)}, of this town of "
+        f"{len(mdp.states())} locations")
+    hint = (f"The target is {target:.6g}" + (" (the reward: the rollout ended)" if is_end else bootstrap)
             + f" and Q({state}, {action!r}) was {q_of(w0, b0, state, action):.6g}; one step on "
             "0.5 * (Q - target)^2 moves only the weight of (state, action) and the bias, each by "
             "-learning_rate * (Q - target).")
@@ -192,94 +195,137 @@ def diagnose(before, got, want, step, target) -> str:
     return "; ".join(lines) + ". " + hint
 
 
+def decisive_script(mdp: FlakyTramMDP, rng: random.Random, start: tuple, gamma: float, eta: float) -> list[tuple]:
+    """Scripted rollouts (a pair may repeat: the tram fails), added until DECISIVE_STEPS of
+    their steps are decisive for the parameters a correct agent has before each."""
+    script, (weight, bias), decisive = [], start, 0
+    while decisive < DECISIVE_STEPS:
+        for step in scripted_rollout(mdp, rng, allow_repeats=True):
+            decisive += is_decisive(weight, bias, step, gamma, eta, mdp)
+            weight, bias, _ = expected_step(weight, bias, step, gamma, eta, mdp)
+            script.append(step)
+    return script
+
+
 def check_update(student: Session, reference: Session, rng: random.Random) -> None:
     """After every step of scripted rollouts the parameters are those of one SGD step on
     0.5 (Q_theta(s, a) - target)^2 with target r + gamma max_a' Q_theta(s', a') over the
     valid a' (r at the end), computed from the parameters before the step."""
-    for round_number, (epsilon, from_constructor) in enumerate([(1.0, True), (0.4, False), (1.0, False)]):
-        settings = agent_settings(rng, epsilon=epsilon)
+    mdp = town(rng)
+    reply = parameters_reply(mdp)
+    for epsilon, from_constructor in [(1.0, True), (0.4, False), (1.0, False)]:
+        settings = agent_settings(mdp, rng, epsilon=epsilon)
         gamma, eta = settings["discount"], settings["learning_rate"]
-        script = [step for _ in range(3) for step in scripted_rollout(MDP, rng, allow_repeats=True)]
         agent = student.new("ParameterizedQLearning", **settings)
         if from_constructor:
-            mine = read_parameters(agent)
-            theirs = reference.memo(("initial", settings["seed"]), lambda: read_parameters(
-                reference.new("ParameterizedQLearning", **settings)))
-            expect(all(close(a, b, FLOAT32_TOLERANCE) for a, b in zip(mine[0] + [mine[1]], theirs[0] + [theirs[1]])),
-                   f"a new ParameterizedQLearning(seed={settings['seed']}) does not start from the parameters the "
-                   "locked constructor gives; do not replace or re-initialise self.model")
-            before = mine
+            before = read_parameters(agent, mdp)
+            theirs = reference.memo(("initial", len(mdp.states()), settings["seed"]), lambda: read_parameters(
+                reference.new("ParameterizedQLearning", **settings), mdp))
+            expect(same_parameters(before, theirs),
+                   f"a new ParameterizedQLearning(num_states={len(mdp.states())}, seed={settings['seed']}) does not "
+                   "start from the parameters the locked constructor gives; do not replace or re-initialise "
+                   "self.model")
         else:
-            before = random_parameters(rng)
+            before = random_parameters(mdp, rng)
             agent.call("set_parameters", *before, returns=ANYTHING)
+        script = decisive_script(mdp, rng, before, gamma, eta)
         requests = []
         for step in script:
             requests += [agent.request("incorporate_feedback", *step, returns=ANYTHING),
-                         agent.request("get_parameters", returns=PARAMETERS)]
+                         agent.request("get_parameters", returns=reply)]
         results = student.batch(requests)
         start = "the constructor's parameters" if from_constructor else "parameters set with set_parameters"
         for index, step in enumerate(script):
             got = parameters(results[2 * index + 1])
-            want_weight, want_bias, target = expected_step(*before, step, gamma, eta)
-            if not all(close(a, b, FLOAT32_TOLERANCE) for a, b in zip(got[0] + [got[1]], want_weight + [want_bias])):
+            want_weight, want_bias, target = expected_step(*before, step, gamma, eta, mdp)
+            if not same_parameters(got, (want_weight, want_bias)):
                 raise Failed(
                     f"ParameterizedQLearning({describe_settings(settings)}), starting from {start}: after the feedback\n  "
                     + "\n  ".join(describe_step(s) for s in script[max(0, index - 5):index + 1])
-                    + "\n" + diagnose(before, got, (want_weight, want_bias), step, target)
+                    + "\n" + diagnose(before, got, (want_weight, want_bias), step, target, mdp)
                 )
             before = got
-        values = agent.calls("q_value", VALID_PAIRS, returns=FINITE_NUMBER)
-        for pair, value in zip(VALID_PAIRS, values, strict=True):
+        pairs = state_action_pairs(mdp)
+        values = agent.calls("q_value", pairs, returns=FINITE_NUMBER)
+        for pair, value in zip(pairs, values, strict=True):
             want = q_of(*before, *pair)
-            expect(close(float(value), want, FLOAT32_TOLERANCE),
+            expect(close(value, want, FLOAT32_TOLERANCE),
                    f"after the script, q_value{pair} returned {value!r}, but the model's parameters give {want:.6g}")
 
 
-# --- learning on the tram -----------------------------------------------------------
+# --- learning in two towns -----------------------------------------------------------
 
-LEARNING_TRIALS = 200
-# The mean utility of the last half of the trials may fall below the reference's by this
-# much. Student and reference see the same environment seed and the same agent seed; a
-# correct agent that draws its random numbers differently behaves like the reference with
-# another agent seed. Measured over 400 pairs of reference runs with the same environment
-# seed and different agent seeds, the gap had a standard deviation of 0.12 and never
-# exceeded 0.44, so 0.75 (about 6 standard deviations) refuses a correct agent far less
-# than once in a million. In those 800 runs the greedy policy after 200 trials was pi*
-# every time, and so it was in 1000 further runs already after 50 trials (and after 75,
-# 100, 125 and 150), so the policy after 200 trials is checked too.
-LEARNING_TOLERANCE = 0.75
+# The course's tram, and a town with the same states and actions where walking costs 2
+# and the tram 1: there pi*(1) is the tram (in the course's tram it is walking), and
+# every trial starts in 1. An agent whose choices do not depend on the rewards it is fed
+# (a fixed controller, a hard-coded pi*) has the same greedy policy in both towns, so it
+# fails the policy check in at least one: its miss rate is 0.
+COURSE_TRAM = "the course's tram"
+SWAPPED_FARES = "a town where walking costs 2 and the tram 1"
+TOWNS = {
+    COURSE_TRAM: FlakyTramMDP(num_locs=6, failure_prob=0.1),
+    SWAPPED_FARES: FlakyTramMDP(num_locs=6, failure_prob=0.1, walk_cost=2.0, tram_cost=1.0),
+}
+# The states where the towns' pi* differ (state 1); the policy is checked there.
+WHERE_TOWNS_DIFFER = sorted(s for s, a in value_iteration(TOWNS[COURSE_TRAM]).policy.items()
+                            if value_iteration(TOWNS[SWAPPED_FARES]).policy[s] != a)
+LEARNING_TRIALS = 150
+# In each town the mean utility of the last half of the trials may fall below the
+# reference's by this much. Student and reference see the same environment seed and the
+# same agent seed; a correct agent that draws its random numbers differently behaves like
+# the reference with another agent seed. Measured in-process with the solution's classes
+# over 850 pairs of reference runs per town, each pair with one environment seed and two
+# agent seeds: the gap had a standard deviation of 0.134 in the course's tram (largest
+# 0.64) and 0.317 in the other town (largest 1.08; its tram is cheap and fails, so its
+# utilities vary more). The tolerances are 7.5 and 6.3 standard deviations (the course's
+# tail is heavier than a normal one, so it gets more): a correct agent is refused less
+# than once in 1e9 per town by the normal tail, and neither came near in the 850 pairs.
+# The greedy action at 1 was that town's pi*(1) in all 1700 runs per town; in 600 runs
+# per town where its margin was recorded (how far Q(1, pi*(1)) is above the other
+# action's), it was at least 0.71 in the course's tram (mean 1.00, standard deviation
+# 0.089) and 0.48 in the other town (mean 0.92, standard deviation 0.078): more than 11
+# standard deviations from a wrong choice. (At 2 and 3, where the towns' pi* agree, the
+# margin fell below 0 once in 1100 runs: the policy there is not checked.)
+LEARNING_TOLERANCE = {COURSE_TRAM: 1.0, SWAPPED_FARES: 2.0}
+
+
+def late_utility(session: Session, mdp: FlakyTramMDP, settings: dict, simulation_seed: int, where: str):
+    """The agent's mean utility over the last half of LEARNING_TRIALS trials in `mdp`, and the agent."""
+    agent = session.new("ParameterizedQLearning", **settings)
+    remote = NamedActionAgent(agent, mdp.actions)
+    try:
+        run = simulate(mdp, remote, LEARNING_TRIALS, seed=simulation_seed, max_steps=500)
+    except (ValueError, RuntimeError) as error:  # an invalid action, or a rollout that never ends
+        raise Failed(f"ParameterizedQLearning in {where}: {error}") from None
+    remote.flush()
+    return statistics.fmean(run.utilities[LEARNING_TRIALS // 2:]), agent
 
 
 def check_learning(student: Session, reference: Session, rng: random.Random) -> None:
-    """With epsilon 0.4 and learning rate 0.1 on the flaky tram, the agent earns as much as
-    the reference in the second half of the trials, and its greedy policy is pi*."""
-    optimal = value_iteration(MDP)
-    settings = dict(actions=tram_action_table(MDP), num_states=len(MDP.states()), discount=1.0, epsilon=0.4,
-                    learning_rate=0.1, seed=rng.randrange(2**31))
-    agent_seed, simulation_seed = settings["seed"], rng.randrange(2**31)
-
-    def late_utility(session: Session) -> tuple[float, Agent]:
-        agent = session.new("ParameterizedQLearning", **settings)
-        remote = RemoteAgent(agent, MDP.actions)
-        try:
-            run = simulate(MDP, remote, LEARNING_TRIALS, seed=simulation_seed, max_steps=500)
-        except (ValueError, RuntimeError) as error:  # an invalid action, or a rollout that never ends
-            raise Failed(f"ParameterizedQLearning on the flaky tram: {error}") from None
-        remote.flush()
-        return statistics.fmean(run.utilities[LEARNING_TRIALS // 2:]), agent
-
-    theirs = reference.memo(("learning", agent_seed, simulation_seed), lambda: late_utility(reference)[0])
-    mine, agent = late_utility(student)
-    expect(mine >= theirs - LEARNING_TOLERANCE, (
-        f"ParameterizedQLearning with epsilon 0.4 and learning rate 0.1 earned a mean utility of {mine:.3f} over "
-        f"trials {LEARNING_TRIALS // 2 + 1}-{LEARNING_TRIALS} on the flaky tram; the reference earns {theirs:.3f} "
-        f"(V*(1) = {optimal.values[1]:.3f}); more than {LEARNING_TOLERANCE} below it means the agent is not learning"
-    ))
-    chosen = agent.calls("pi", [(s,) for s in optimal.policy], returns=AN_ACTION)
-    greedy = dict(zip(optimal.policy, chosen, strict=True))
-    expect(greedy == optimal.policy,
-           f"after {LEARNING_TRIALS} trials the greedy policy of your ParameterizedQLearning is {greedy}; "
-           f"it should have found pi* = {optimal.policy}")
+    """With epsilon 0.4 and learning rate 0.1, in each of two towns (the course's tram and
+    one with other fares), the agent earns as much as the reference in the second half of
+    the trials, and its greedy policy is that town's pi* where the towns' pi* differ."""
+    for where, mdp in TOWNS.items():
+        optimal = value_iteration(mdp)
+        settings = dict(actions=tram_action_table(mdp), num_states=len(mdp.states()), discount=1.0, epsilon=0.4,
+                        learning_rate=0.1, seed=rng.randrange(2**31))
+        simulation_seed = rng.randrange(2**31)
+        theirs = reference.memo(("learning", repr(mdp), settings["seed"], simulation_seed),
+                                lambda: late_utility(reference, mdp, settings, simulation_seed, where)[0])
+        mine, agent = late_utility(student, mdp, settings, simulation_seed, where)
+        tolerance = LEARNING_TOLERANCE[where]
+        expect(mine >= theirs - tolerance, (
+            f"ParameterizedQLearning with epsilon 0.4 and learning rate 0.1 earned a mean utility of {mine:.3f} over "
+            f"trials {LEARNING_TRIALS // 2 + 1}-{LEARNING_TRIALS} in {where}; the reference earns {theirs:.3f} "
+            f"(V*(1) = {optimal.values[1]:.3f}); more than {tolerance} below it means the agent is not "
+            "learning"))
+        chosen = agent.calls("pi", [(s,) for s in WHERE_TOWNS_DIFFER], returns=AN_ACTION)
+        greedy = {s: str(a) for s, a in zip(WHERE_TOWNS_DIFFER, chosen, strict=True)}
+        best = {s: optimal.policy[s] for s in WHERE_TOWNS_DIFFER}
+        expect(greedy == best,
+               f"after {LEARNING_TRIALS} trials in {where} the greedy policy of your ParameterizedQLearning is "
+               f"{greedy} where the towns differ; that town's pi* is {best} there (an agent learns the best policy "
+               "from the rewards it gets, and the best policy differs between towns)")
 
 
 PARTS = {
