@@ -55,6 +55,30 @@ MUTANTS = [
         Edit(UPDATE, "target = reward + self.discount * self.Q(", "target = reward + self.Q("),), ("update",)),
     Mutant("squared loss without the one half", (
         Edit(UPDATE, "loss = 0.5 * (prediction - target) ** 2", "loss = (prediction - target) ** 2"),), ("update",)),
+    # Issue 14: the spec's rules that the hidden tests did not check.
+    Mutant("exploring with the random module's generator", (
+        Edit(EPS, "if self.rng.random() < self.epsilon:", "if random.random() < self.epsilon:"),
+        Edit(EPS, "return self.rng.choice(self.actions(state))", "return random.choice(self.actions(state))")),
+        ("epsilon_greedy",)),
+    Mutant("exploring with torch's global generator", (
+        Edit(EPS, "if self.rng.random() < self.epsilon:", "if float(torch.rand(())) < self.epsilon:"),
+        Edit(EPS, "return self.rng.choice(self.actions(state))",
+             "return self.actions(state)[int(torch.randint(len(self.actions(state)), ()))]")),
+        ("epsilon_greedy",)),
+    Mutant("greedy among the notebook's mdp.actions", (
+        Edit(EPS, "return max(self.actions(state), key=", "return max(mdp.actions(state), key="),), ("epsilon_greedy",)),
+    Mutant("exploring among the notebook's mdp.actions", (
+        Edit(EPS, "return self.rng.choice(self.actions(state))", "return self.rng.choice(mdp.actions(state))"),),
+        ("epsilon_greedy",)),
+    Mutant("target maximised over the notebook's mdp.actions", (
+        Edit(UPDATE, "self.Q(next_state, self.pi(next_state))",
+             "max(self.Q(next_state, a) for a in mdp.actions(next_state))"),), ("update",)),
+    Mutant("the end of a rollout read from the notebook's mdp", (
+        Edit(UPDATE, "        if is_end:\n", "        if mdp.is_end(next_state):\n"),), ("update",)),
+    Mutant("acting by a hard-coded pi* of the course's tram", (
+        Edit(UPDATE, "    def incorporate_feedback(",
+             "    def pi(self, state):\n        return optimal.policy[state]\n\n    def incorporate_feedback("),),
+        ("learning",)),
 ]
 
 # A correct solution written differently: the Q-values of all valid actions from one
@@ -105,8 +129,28 @@ class ParameterizedQLearning(EpsilonGreedyQ):
 # A correct agent written another way: A batched forward pass, other random calls, the target from .item(), the loss from torch.nn.functional.
 VARIANT = Submission("variant", edits=[replace_answer(EPS, VARIANT_EPS), replace_answer(UPDATE, VARIANT_UPDATE)])
 
+# Issue 14: a correct agent whose actions are numpy strings (it indexes an array of the
+# valid actions): the spec asks for a valid action, and a numpy str holding its name is one.
+NUMPY_NAMES_EPS = '''import numpy as np
+
+class EpsilonGreedyQ(ParameterizedQ):
+    def pi(self, state):
+        names = np.array(self.actions(state))
+        return names[np.argmax([self.q_value(state, a) for a in names])]
+
+    def get_action(self, state):
+        if self.rng.random() < self.epsilon:
+            names = np.array(self.actions(state))
+            return names[self.rng.randrange(len(names))]
+        return self.pi(state)
+
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        pass
+'''
+NUMPY_NAMES = Submission("numpy_names", edits=[replace_answer(EPS, NUMPY_NAMES_EPS)])
+
 # Every correct agent written another way: each must get full marks under every seed.
-VARIANTS = [VARIANT]
+VARIANTS = [VARIANT, NUMPY_NAMES]
 
 
 def mutant_submission(mutant: Mutant) -> Submission:
