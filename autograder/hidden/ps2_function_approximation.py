@@ -287,6 +287,11 @@ LEARNING_TRIALS = 150
 # standard deviations from a wrong choice. (At 2 and 3, where the towns' pi* agree, the
 # margin fell below 0 once in 1100 runs: the policy there is not checked.)
 LEARNING_TOLERANCE = {COURSE_TRAM: 1.0, SWAPPED_FARES: 2.0}
+# After the trials, get_action at 1 must still be epsilon-greedy with epsilon 0.4: it
+# chooses the greedy action in 1000 calls as often as probability 0.8 allows (false alarm
+# 1e-8 per town, exact binomial tails). Against a learner that stops exploring (it always
+# chooses the greedy action) the miss rate is 0 (1000 is above the bound 869); against one
+# that explores half as often (probability 0.9) it is 9.7e-4 per town, 9e-7 for both.
 
 
 def late_utility(session: Session, mdp: FlakyTramMDP, settings: dict, simulation_seed: int, where: str):
@@ -304,7 +309,8 @@ def late_utility(session: Session, mdp: FlakyTramMDP, settings: dict, simulation
 def check_learning(student: Session, reference: Session, rng: random.Random) -> None:
     """With epsilon 0.4 and learning rate 0.1, in each of two towns (the course's tram and
     one with other fares), the agent earns as much as the reference in the second half of
-    the trials, and its greedy policy is that town's pi* where the towns' pi* differ."""
+    the trials, its greedy policy is that town's pi* where the towns' pi* differ, and it
+    still explores there as epsilon-greedy does."""
     for where, mdp in TOWNS.items():
         optimal = value_iteration(mdp)
         settings = dict(actions=tram_action_table(mdp), num_states=len(mdp.states()), discount=1.0, epsilon=0.4,
@@ -326,6 +332,14 @@ def check_learning(student: Session, reference: Session, rng: random.Random) -> 
                f"after {LEARNING_TRIALS} trials in {where} the greedy policy of your ParameterizedQLearning is "
                f"{greedy} where the towns differ; that town's pi* is {best} there (an agent learns the best policy "
                "from the rewards it gets, and the best policy differs between towns)")
+        for state, action in greedy.items():
+            explored = agent.calls("get_action", [(state,)] * FREQUENCY_CALLS, returns=valid_name(mdp.actions(state)))
+            p = 1 - 0.4 + 0.4 / len(mdp.actions(state))
+            expect_frequency(explored, FREQUENCY_CALLS, action, p, lambda count, lo, hi: (
+                f"after {LEARNING_TRIALS} trials in {where}, get_action({state}) chose the greedy action {action!r} "
+                f"{count} times in {FREQUENCY_CALLS} calls; a ParameterizedQLearning built with epsilon 0.4 still "
+                f"explores while it learns and chooses it with probability {p:g}, so between {lo} and {hi} times is "
+                "expected"))
 
 
 PARTS = {
