@@ -91,7 +91,9 @@ def describe_settings(settings: dict) -> str:
 # --- epsilon_greedy -------------------------------------------------------------
 
 # Each frequency check fails a correct agent with probability at most 1e-8 (exact binomial
-# tails, common.binomial_bounds); the part makes at most 3 x 10 of them, 3e-7 in all.
+# tails, common.binomial_bounds); at most 20 of them can (two actions at up to 5 states,
+# with epsilon 1 and 0.4; with epsilon 0, or one valid action, every call has one right
+# answer), 2e-7 in all.
 # Its power, from the same exact tails, against the nearest plausible bugs (a town has at
 # least 4 states with two valid actions, each checked on 1000 calls):
 # - exploring with probability 1 - epsilon: at epsilon 0 it chooses the greedy action half
