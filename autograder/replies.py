@@ -88,14 +88,22 @@ FINITE_NUMBER = Returns("a finite number", is_finite_number)
 INTEGER = Returns("an integer", lambda value: isinstance(value, int) and not isinstance(value, bool))
 
 
+def same_value(value, allowed) -> bool:
+    """Whether `value` is `allowed`: equal and of the same type (so True is not 1, nor 1.0
+    1), except that any str holding a string is that string (a numpy str is a str)."""
+    if isinstance(allowed, str):
+        return isinstance(value, str) and value == allowed
+    return type(value) is type(allowed) and value == allowed
+
+
 def one_of(values: Iterable, what: str | None = None) -> Returns:
-    """One of `values`, of the same type as the one it equals (so True is not 1, nor 1.0 1).
+    """One of `values` (see `same_value`).
 
     what: the values in words (default "one of [...]")."""
     allowed = list(values)
 
     def accepts(value) -> bool:
-        return any(type(value) is type(x) and value == x for x in allowed)
+        return any(same_value(value, x) for x in allowed)
 
     return Returns(what or f"one of {allowed!r}", accepts)
 
@@ -104,6 +112,12 @@ def valid_action(actions: Iterable) -> Returns:
     """One of the valid `actions` of a state."""
     actions = list(actions)
     return one_of(actions, f"one of the valid actions {actions!r} there")
+
+
+def canonical(value, values: Iterable):
+    """The one of `values` that `value` is (see `same_value`), as the grader spells it: a
+    numpy str answered for "walk" becomes "walk". `value` must be one of them."""
+    return next(x for x in values if same_value(value, x))
 
 
 def list_of(length: int, each: Returns = ANYTHING) -> Returns:

@@ -29,7 +29,7 @@ from typing import Any, Callable, Sequence
 from rlcourse.rl import RLAlgorithm
 
 from . import protocol
-from .replies import ANYTHING, INTEGER, NOTHING, BadReply, Returns, one_of, shown, valid_action
+from .replies import ANYTHING, INTEGER, NOTHING, BadReply, Returns, canonical, one_of, shown, valid_action
 from .sandbox import WorkerError
 
 # What `exists` may answer, besides None.
@@ -189,9 +189,10 @@ class RemoteAgent(RLAlgorithm):
         self.waiting: list[Request] = []
 
     def get_action(self, state):
-        asked = self.agent.request("get_action", state, returns=valid_action(self.valid_actions(state)))
+        valid = self.valid_actions(state)
+        asked = self.agent.request("get_action", state, returns=valid_action(valid))
         requests, self.waiting = self.waiting + [asked], []
-        return self.agent.session.batch(requests)[-1]
+        return canonical(self.agent.session.batch(requests)[-1], valid)
 
     def incorporate_feedback(self, state, action, reward, next_state, is_end):
         self.waiting.append(self.agent.request("incorporate_feedback", state, action, reward, next_state, is_end,

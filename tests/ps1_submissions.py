@@ -559,7 +559,24 @@ BY_HAND_SARSA = '''class SARSA(EpsilonGreedyAgent):
         self.Q[(state, action)] += self.learning_rate * (target - self.Q[(state, action)])
 '''
 
+# Actions picked out of a numpy array, so every choice is a numpy str equal to the action's
+# name: a str all the same, which the spec's "one of self.actions(state)" allows.
+NUMPY_ACTIONS = '''import numpy as np
+
+class EpsilonGreedyAgent(TabularAgent):
+    def get_action(self, state):
+        actions = np.array(self.actions(state))
+        if self.rng.random() < self.epsilon:
+            return actions[self.rng.randrange(len(actions))]
+        values = np.array([self.q_value(state, a) for a in actions])
+        return actions[int(np.argmax(values))]
+
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        pass
+'''
+
 NEW_VARIANTS = [
+    Submission("numpy_str_actions", edits=[replace_answer(EPS, NUMPY_ACTIONS)]),
     Submission("numpy_rows", edits=[replace_answer(EPS, NUMPY_ROWS), replace_answer(MC, NUMPY_MC),
                                     replace_answer(SARSA, NUMPY_SARSA), replace_answer(QL, NUMPY_QL)]),
     Submission("zero_d_arrays", edits=[replace_answer(EPS, ZERO_D), replace_answer(MC, ZERO_D_MC),

@@ -31,7 +31,7 @@ import pytest
 
 from autograder import config
 from forged_replies import forging_submission
-from notebook_edits import Submission, add_code_cell, write_submission
+from notebook_edits import Submission, add_code_cell
 from ps1_submissions import ALL_PARTS, ASSIGNMENT
 from test_allowlist import SOLUTION_WALKER
 from test_cli import process_tree, still_running

@@ -20,8 +20,8 @@ import ps1_submissions
 from autograder import config
 from autograder.grader import AssignmentKit, Grader, GraderError
 from autograder.hidden.common import Failed, binomial_bounds, expect_frequency
-from autograder.replies import (ANYTHING, FINITE_NUMBER, INTEGER, NOTHING, BadReply, dict_of, list_of, matrix_of,
-                                one_of, record, valid_action)
+from autograder.replies import (ANYTHING, FINITE_NUMBER, INTEGER, NOTHING, BadReply, canonical, dict_of, list_of,
+                                matrix_of, one_of, record, valid_action)
 from autograder.sandbox import WorkerError
 from autograder.session import Agent, RemoteAgent, Session
 from forged_replies import FIXED_POLICIES, MISREPLIES, forging_submission, misreplying_submission
@@ -55,7 +55,8 @@ CHECKS = [
       numpy.array(True), numpy.array(math.nan), numpy.array(1 + 2j), numpy.array("1"), numpy.array(None)]),
     (INTEGER, [0, 7], [True, 1.0, "1", None, numpy.int64(1)]),
     (NOTHING, [None], [0, False, "", []]),
-    (valid_action(["walk", "tram"]), ["walk", "tram"], ["fly", ["walk"], ("walk",), None, 0]),
+    (valid_action(["walk", "tram"]), ["walk", "tram", numpy.str_("walk")],
+     ["fly", ["walk"], ("walk",), None, 0, numpy.str_("fly"), b"walk"]),
     (one_of([1, 2]), [1, 2], [True, 1.0, "1"]),
     (list_of(3, FINITE_NUMBER), [[1, 2, 3], (1.0, 2.0, 3.0), numpy.array([1.0, 2.0, 3.0])],
      [[1, 2], [1, 2, 3, 4], [1, "2", 3], [1, math.nan, 3], numpy.zeros((3, 1)), "abc", {0: 1, 1: 2, 2: 3}]),
@@ -76,6 +77,15 @@ def test_each_check_accepts_its_kind_and_refuses_the_rest(check, good, bad):
     a list of the wrong length or shape is not the list asked for."""
     assert [value for value in good if not check.accepts(value)] == []
     assert [value for value in bad if check.accepts(value)] == []
+
+
+def test_an_action_is_handed_on_as_the_grader_spells_it():
+    """A numpy str holding a valid action's name is that action, and `canonical` gives the
+    grader's own str for it (what RemoteAgent hands to the simulation); other types keep
+    the same-type rule, so True never stands for 1."""
+    walk = canonical(numpy.str_("walk"), ["walk", "tram"])
+    assert walk == "walk" and type(walk) is str
+    assert canonical(1, [True, 1]) == 1 and type(canonical(1, [True, 1])) is int
 
 
 # --- the session's checks of batches and calls --------------------------------------------

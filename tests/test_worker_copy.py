@@ -7,7 +7,6 @@ solution with 20 MB of saved outputs (more than a worker may write in one file).
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
 

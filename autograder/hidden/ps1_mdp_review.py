@@ -19,7 +19,7 @@ import random
 
 from rlcourse import FlakyTramMDP
 
-from ..replies import ANYTHING
+from ..replies import ANYTHING, valid_action
 from ..session import Session
 from .common import (
     Failed,
@@ -34,7 +34,6 @@ from .common import (
 from .ps1_learning import REFERENCE_HELPERS, check_learning, mean_late_utility  # noqa: F401 (used by tests)
 from .ps1_scripts import (
     MDP,
-    action_in,
     distinct_q,
     feed,
     max_is_telling,
@@ -94,7 +93,7 @@ def expect_own_generator(student: Session, class_name: str, rng: random.Random) 
     states = two_action_states(town)
     calls = [(states[i % len(states)],) for i in range(SAME_SEED_CALLS)]
     expect_same_seed_alike(student, class_name, settings, "get_action", calls,
-                           returns=action_in([MDP.WALK, MDP.TRAM]), prepare=lambda agent: write_q_table(agent, q))
+                           returns=valid_action([MDP.WALK, MDP.TRAM]), prepare=lambda agent: write_q_table(agent, q))
 
 
 def expect_sarsa_commits_alike(student: Session, rng: random.Random) -> None:
@@ -120,7 +119,7 @@ def expect_sarsa_commits_alike(student: Session, rng: random.Random) -> None:
     for agent in agents:
         requests = [request for step in steps for request in (
             agent.request("incorporate_feedback", *step, returns=ANYTHING),
-            agent.request("get_action", step[3], returns=action_in(town.actions(step[3]))))]
+            agent.request("get_action", step[3], returns=valid_action(town.actions(step[3]))))]
         committed.append(agent.session.batch(requests)[1::2])
     differ = next((i for i, (a, b) in enumerate(zip(*committed)) if a != b), None)
     if differ is not None:
@@ -154,7 +153,7 @@ def check_epsilon_greedy(student: Session, reference: Session, rng: random.Rando
                 continue
             valid = town.actions(state)
             asked = calls_per_state if len(valid) > 1 else 20  # one valid action: a check of validity
-            chosen = agent.calls("get_action", [(state,)] * asked, returns=action_in(valid))
+            chosen = agent.calls("get_action", [(state,)] * asked, returns=valid_action(valid))
             greedy = max(valid, key=lambda a: q[(state, a)])
             for action in valid:
                 p = epsilon / len(valid) + (1 - epsilon if action == greedy else 0.0)
@@ -242,7 +241,7 @@ def check_sarsa(student: Session, reference: Session, rng: random.Random) -> Non
         greedy_taken, steps = [], 0
         while len(greedy_taken) < SARSA_POOLED_CHOICES and steps < 2000:
             state = town.start_state()
-            action = agent.call("get_action", state, returns=action_in(town.actions(state)))
+            action = agent.call("get_action", state, returns=valid_action(town.actions(state)))
             before = q_table(agent, town)
             while not town.is_end(state):
                 step = (state, action) + random_rollout_step(town, rng, state, action)

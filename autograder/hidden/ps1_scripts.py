@@ -12,7 +12,7 @@ import random
 
 from rlcourse import FlakyTramMDP
 
-from ..replies import ANYTHING, FINITE_NUMBER, Returns, one_of
+from ..replies import ANYTHING, FINITE_NUMBER, valid_action
 from ..session import Agent
 from .common import state_action_pairs
 
@@ -36,13 +36,6 @@ def q_table(agent: Agent, town: FlakyTramMDP = MDP) -> dict[tuple, float]:
     return dict(zip(pairs, (float(v) for v in values), strict=True))
 
 
-def action_in(valid: list) -> Returns:
-    """One of the `valid` actions, as `self.actions` gives them: the spec asks for that
-    string itself, and the message says so (a numpy string equal to it is refused)."""
-    return one_of(valid, f"one of the valid actions {valid!r} there (a str as self.actions gives it, "
-                         "not a numpy string)")
-
-
 def write_q_table(agent: Agent, values: dict[tuple, float]) -> None:
     agent.calls("set_q_value", [(s, a, v) for (s, a), v in values.items()], returns=ANYTHING)
 
@@ -55,7 +48,7 @@ def feed(agent: Agent, step: tuple, town: FlakyTramMDP, *, then_choose=None) -> 
     requests = [agent.request("incorporate_feedback", *step, returns=ANYTHING)]
     requests += [agent.request("q_value", s, a, returns=FINITE_NUMBER) for s, a in pairs]
     if then_choose is not None:
-        requests.append(agent.request("get_action", then_choose, returns=action_in(town.actions(then_choose))))
+        requests.append(agent.request("get_action", then_choose, returns=valid_action(town.actions(then_choose))))
     replies = agent.session.batch(requests)
     table = dict(zip(pairs, (float(v) for v in replies[1:1 + len(pairs)]), strict=True))
     return table, (replies[-1] if then_choose is not None else None)

@@ -27,8 +27,8 @@ import statistics
 
 from rlcourse import FlakyTramMDP, simulate, value_iteration
 
-from ..replies import ANYTHING, FINITE_NUMBER
-from ..session import Agent, Session
+from ..replies import ANYTHING, FINITE_NUMBER, one_of, valid_action
+from ..session import Agent, RemoteAgent, Session
 from .common import (
     Failed,
     Part,
@@ -44,8 +44,6 @@ from .common import (
 from .ps2_model import (
     ACTION_NAMES,
     FLOAT32_TOLERANCE,
-    NamedActionAgent,
-    action_name,
     describe_pair,
     expected_step,
     feature_index,
@@ -57,11 +55,10 @@ from .ps2_model import (
     random_parameters,
     same_parameters,
     town,
-    valid_name,
 )
 
 # pi(state) is an action's name; whether it is the right, valid one is the part's to judge.
-AN_ACTION = action_name(ACTION_NAMES, "an action, one of")
+AN_ACTION = one_of(ACTION_NAMES, f"an action, one of {ACTION_NAMES!r}")
 
 
 def read_parameters(agent: Agent, mdp: FlakyTramMDP) -> tuple[list[float], float]:
@@ -142,7 +139,7 @@ def check_epsilon_greedy(student: Session, reference: Session, rng: random.Rando
         for state in non_end:
             valid = mdp.actions(state)
             asked = FREQUENCY_CALLS if len(valid) > 1 else ONE_ACTION_CALLS
-            chosen = agent.calls("get_action", [(state,)] * asked, returns=valid_name(valid))
+            chosen = agent.calls("get_action", [(state,)] * asked, returns=valid_action(valid))
             for action in valid:
                 p = epsilon / len(valid) + (1 - epsilon if action == greedy[state] else 0.0)
                 expect_frequency(chosen, asked, action, p, lambda count, lo, hi: about.format(
@@ -155,7 +152,7 @@ def check_epsilon_greedy(student: Session, reference: Session, rng: random.Rando
     weight, bias = random_parameters(mdp, rng)
     expect_same_seed_alike(
         student, "EpsilonGreedyQ", agent_settings(mdp, rng, epsilon=0.5), "get_action",
-        [(two_actions[i % len(two_actions)],) for i in range(SAME_SEED_CALLS)], valid_name(ACTION_NAMES),
+        [(two_actions[i % len(two_actions)],) for i in range(SAME_SEED_CALLS)], valid_action(ACTION_NAMES),
         prepare=lambda agent: agent.call("set_parameters", weight, bias, returns=ANYTHING))
 
 
@@ -299,7 +296,7 @@ LEARNING_TOLERANCE = {COURSE_TRAM: 1.0, SWAPPED_FARES: 2.0}
 def late_utility(session: Session, mdp: FlakyTramMDP, settings: dict, simulation_seed: int, where: str):
     """The agent's mean utility over the last half of LEARNING_TRIALS trials in `mdp`, and the agent."""
     agent = session.new("ParameterizedQLearning", **settings)
-    remote = NamedActionAgent(agent, mdp.actions)
+    remote = RemoteAgent(agent, mdp.actions)
     try:
         run = simulate(mdp, remote, LEARNING_TRIALS, seed=simulation_seed, max_steps=500)
     except (ValueError, RuntimeError) as error:  # an invalid action, or a rollout that never ends
@@ -335,7 +332,7 @@ def check_learning(student: Session, reference: Session, rng: random.Random) -> 
                f"{greedy} where the towns differ; that town's pi* is {best} there (an agent learns the best policy "
                "from the rewards it gets, and the best policy differs between towns)")
         for state, action in greedy.items():
-            explored = agent.calls("get_action", [(state,)] * FREQUENCY_CALLS, returns=valid_name(mdp.actions(state)))
+            explored = agent.calls("get_action", [(state,)] * FREQUENCY_CALLS, returns=valid_action(mdp.actions(state)))
             p = 1 - 0.4 + 0.4 / len(mdp.actions(state))
             expect_frequency(explored, FREQUENCY_CALLS, action, p, lambda count, lo, hi: (
                 f"after {LEARNING_TRIALS} trials in {where}, get_action({state}) chose the greedy action {action!r} "

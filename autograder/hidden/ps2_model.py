@@ -15,8 +15,7 @@ import random
 from rlcourse import FlakyTramMDP
 
 from ..replies import FINITE_NUMBER, Returns, list_of, record
-from ..session import RemoteAgent
-from .common import close, state_action_pairs
+from .common import close
 
 ACTION_NAMES = ("walk", "tram")
 # The notebook's own MDP (its global `mdp`), which no agent may read.
@@ -127,23 +126,3 @@ def is_decisive(weight: list[float], bias: float, step: tuple, gamma: float, eta
         return False
     size = max(1.0, abs(bias), *(abs(w) for w in weight))
     return eta * gamma * greedy_gap(weight, next_state, mdp) > 10 * FLOAT32_TOLERANCE * size
-
-
-def action_name(actions, what: str) -> Returns:
-    """One of the names in `actions`, as a str (a numpy str holding the name is one too)."""
-    names = list(actions)
-    return Returns(f"{what} {names!r}, as a str", lambda value: isinstance(value, str) and str(value) in names)
-
-
-def valid_name(actions) -> Returns:
-    return action_name(actions, "one of the valid actions")
-
-
-class NamedActionAgent(RemoteAgent):
-    """A RemoteAgent whose get_action may answer any str holding a valid action's name (a
-    numpy str too), handed on to the simulation as a plain str."""
-
-    def get_action(self, state):
-        asked = self.agent.request("get_action", state, returns=valid_name(self.valid_actions(state)))
-        requests, self.waiting = self.waiting + [asked], []
-        return str(self.agent.session.batch(requests)[-1])
