@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from notebook_edits import Edit, Mutant, Submission, replace_answer
+from notebook_edits import Edit, Mutant, Submission, find_cell, replace_answer
 
 ASSIGNMENT = "ps4_control_variates"
 
@@ -86,6 +86,28 @@ MUTANTS = [
     Mutant("actor-critic loss with the wrong sign", (
         Edit(AC, "policy_loss = -self.step_weight * delta.detach() * log_probability",
              "policy_loss = self.step_weight * delta.detach() * log_probability"),), ("actor_critic", "learning")),
+    # --- issue #14: bugs the hidden tests used to let through, under some seeds or all
+    Mutant("noise uniform between -1 and 1", (
+        Edit(EST, "rng.gauss(0.0, 1.0)", "rng.uniform(-1.0, 1.0)"),), ("estimators",)),
+    Mutant("noise with standard deviation 0.5", (
+        Edit(EST, "rng.gauss(0.0, 1.0)", "rng.gauss(0.0, 0.5)"),), ("estimators",)),
+    Mutant("sample_index drawing from the global random", (
+        Edit(EST, "u = rng.random() * sum(weights)", "u = random.random() * sum(weights)"),),
+        ("estimators", "control_variate")),
+    Mutant("pi taking the first len(valid) logits", (
+        Edit(PI, "return torch.softmax(logits[indices], dim=0)", "return torch.softmax(logits[:len(indices)], dim=0)"),),
+        ("softmax_policy", "reinforce_baseline", "actor_critic")),
+    Mutant("pi reading the global mdp of the notebook", (
+        Edit(PI, "indices = [self.all_actions.index(a) for a in self.actions(state)]",
+             "indices = [self.all_actions.index(a) for a in mdp.actions(state)]"),),
+        ("softmax_policy", "reinforce_baseline", "actor_critic")),
+    Mutant("get_action with the global torch generator", (
+        Edit(PI, "torch.multinomial(probabilities, 1, generator=self.generator)", "torch.multinomial(probabilities, 1)"),),
+        ("softmax_policy",)),
+    Mutant("acting by the pi star of the course tram", (
+        Edit(PI, "        index = int(torch.multinomial(probabilities, 1, generator=self.generator))\n"
+                 "        return self.actions(state)[index]\n",
+             "        return optimal.policy[state]\n"),), ("softmax_policy", "learning")),
 ]
 
 # A correct solution written differently: other random calls (choices, normalvariate,
@@ -200,9 +222,214 @@ VARIANT = Submission("variant", edits=[
     replace_answer(RB, VARIANT_RB), replace_answer(AC, VARIANT_AC),
 ])
 
-# Every correct agent written another way: each must get full marks under every seed.
-VARIANTS = [VARIANT]
+# true_mean as a student of torch or numpy writes it: a 0-d tensor (float32, torch's
+# default) or a 0-d array, both real scalars holding the mean (issue #14).
+TORCH_TRUE_MEAN = '''def true_mean(points, weights):
+    """The exact mean sum_i p_i x_i, where p_i = weights[i] / sum(weights)."""
+    w = torch.tensor(weights)
+    return (w / w.sum() * torch.tensor(points)).sum()
+'''
+NUMPY_TRUE_MEAN = '''import numpy as np
 
+
+def true_mean(points, weights):
+    """The exact mean sum_i p_i x_i, where p_i = weights[i] / sum(weights)."""
+    p = np.asarray(weights, dtype=float)
+    return np.tensordot(p / p.sum(), np.asarray(points, dtype=float), axes=1)
+'''
+
+
+def with_true_mean(name: str, source: str) -> Submission:
+    """The solution with its true_mean replaced by `source`."""
+
+    def edit(notebook) -> None:
+        cell = find_cell(notebook, EST)
+        start = cell.source.index("def true_mean")
+        end = cell.source.index("def sample_index")
+        cell.source = cell.source[:start] + source + "\n\n" + cell.source[end:]
+
+    return Submission(name, edits=[edit])
+
+
+# Every correct agent written another way: each must get full marks under every seed.
+VARIANTS = [VARIANT, with_true_mean("true_mean_in_torch", TORCH_TRUE_MEAN),
+            with_true_mean("true_mean_in_numpy", NUMPY_TRUE_MEAN)]
+
+
+# --- Written after the hidden tests of issue #14, as other students would: they measure
+# the method (how many the tests tell apart on the first try, before any mending).
+
+# Plain Python with bisect on the running sums; the noise drawn before the index.
+BISECT_EST = '''import bisect
+import itertools
+
+
+def true_mean(points, weights):
+    total = math.fsum(weights)
+    return math.fsum(x * w / total for x, w in zip(points, weights))
+
+
+def sample_index(weights, rng):
+    cumulative = list(itertools.accumulate(weights))
+    return min(bisect.bisect_right(cumulative, rng.random() * cumulative[-1]), len(weights) - 1)
+
+
+def single_sample(points, weights, rng):
+    return points[sample_index(weights, rng)]
+
+
+def two_sample_mean(points, weights, rng):
+    i, j = sample_index(weights, rng), sample_index(weights, rng)
+    return 0.5 * points[i] + 0.5 * points[j]
+
+
+def noisy_sample(points, weights, rng):
+    noise = rng.gauss(0.0, 1.0)
+    return noise + points[sample_index(weights, rng)]
+'''
+BISECT_CV = '''def control_variate_sample(points, weights, offsets, rng):
+    i = sample_index(weights, rng)
+    return points[i] + true_mean(offsets, weights) - offsets[i]
+'''
+# The estimators in torch: values as 0-d float64 tensors, indices from rng.choices.
+TORCH_EST = '''def true_mean(points, weights):
+    w = torch.tensor(weights, dtype=torch.float64)
+    return torch.dot(w / w.sum(), torch.tensor(points, dtype=torch.float64))
+
+
+def sample_index(weights, rng):
+    return rng.choices(range(len(weights)), weights)[0]
+
+
+def single_sample(points, weights, rng):
+    return torch.tensor(points, dtype=torch.float64)[sample_index(weights, rng)]
+
+
+def two_sample_mean(points, weights, rng):
+    x = torch.tensor(points, dtype=torch.float64)
+    return x[rng.choices(range(len(points)), weights, k=2)].mean()
+
+
+def noisy_sample(points, weights, rng):
+    return single_sample(points, weights, rng) + rng.gauss(0.0, 1.0)
+'''
+TORCH_CV = '''def control_variate_sample(points, weights, offsets, rng):
+    i = sample_index(weights, rng)
+    return torch.tensor(points[i] - offsets[i], dtype=torch.float64) + true_mean(offsets, weights)
+'''
+# The policy read straight off theta's column, a log-softmax, and rng.choices to sample.
+COLUMN_PI = '''class SoftmaxPolicy(PolicyGradientAgent):
+    def pi(self, state):
+        column = self.policy.weight[:, self.states.index(state)]
+        logits = torch.stack([column[self.all_actions.index(a)] for a in self.actions(state)])
+        return torch.exp(torch.log_softmax(logits, dim=0))
+
+    def get_action(self, state):
+        with torch.no_grad():
+            weights = self.pi(state).tolist()
+        return self.rng.choices(self.actions(state), weights=weights)[0]
+
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        pass
+'''
+# REINFORCE: G_t as explicit discounted sums, a loss per step, two backward passes.
+LOOPS_RB = '''class ReinforceWithBaseline(SoftmaxPolicy):
+    def __init__(self, actions, states, all_actions=("walk", "tram"), discount=1.0, learning_rate=0.1,
+                 value_learning_rate=0.1, seed=0):
+        super().__init__(actions, states, all_actions, discount, learning_rate, value_learning_rate, seed)
+        self.rollout = []
+
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        self.rollout.append((state, action, reward))
+        if is_end:
+            self.update(self.rollout)
+            self.rollout = []
+
+    def update(self, steps):
+        T = len(steps)
+        G = [sum(self.discount ** (k - t) * steps[k][2] for k in range(t, T)) for t in range(T)]
+        self.policy_optimizer.zero_grad()
+        self.value_optimizer.zero_grad()
+        policy_terms, value_terms = [], []
+        for t, (s, a, _) in enumerate(steps):
+            v = self.state_value(s)
+            log_pi = torch.log_softmax(torch.log(self.pi(s)), dim=0)[self.actions(s).index(a)]
+            policy_terms.append(-(self.discount ** t) * (G[t] - v.item()) * log_pi)
+            value_terms.append(0.5 * (G[t] - v) ** 2)
+        torch.stack(policy_terms).sum().backward()
+        torch.stack(value_terms).sum().backward()
+        self.policy_optimizer.step()
+        self.value_optimizer.step()
+'''
+# Actor-critic with a step counter t (gamma ** t), the critic's target from .item().
+COUNTER_AC = '''class ActorCritic(SoftmaxPolicy):
+    def __init__(self, actions, states, all_actions=("walk", "tram"), discount=1.0, learning_rate=0.1,
+                 value_learning_rate=0.1, seed=0):
+        super().__init__(actions, states, all_actions, discount, learning_rate, value_learning_rate, seed)
+        self.t = 0
+        self.step_weight = 1.0
+
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        v_next = 0.0 if is_end else self.state_value(next_state).item()
+        v = self.state_value(state)
+        delta = reward + self.discount * v_next - v.item()
+        log_pi = torch.log(self.pi(state)[self.actions(state).index(action)])
+        loss = -(self.discount ** self.t) * delta * log_pi + 0.5 * (reward + self.discount * v_next - v) ** 2
+        self.policy_optimizer.zero_grad()
+        self.value_optimizer.zero_grad()
+        loss.backward()
+        self.policy_optimizer.step()
+        self.value_optimizer.step()
+        self.t = 0 if is_end else self.t + 1
+        self.step_weight = self.discount ** self.t
+'''
+
+NEW_VARIANTS = [
+    Submission("bisect_estimators", edits=[replace_answer(EST, BISECT_EST), replace_answer(CV, BISECT_CV)]),
+    Submission("torch_estimators", edits=[replace_answer(EST, TORCH_EST), replace_answer(CV, TORCH_CV)]),
+    Submission("policy_from_theta_columns", edits=[replace_answer(PI, COLUMN_PI)]),
+    Submission("reinforce_with_loops", edits=[replace_answer(RB, LOOPS_RB)]),
+    Submission("actor_critic_with_a_counter", edits=[replace_answer(AC, COUNTER_AC)]),
+    Submission("all_of_them", edits=[replace_answer(EST, BISECT_EST), replace_answer(CV, TORCH_CV),
+                                     replace_answer(PI, COLUMN_PI), replace_answer(RB, LOOPS_RB),
+                                     replace_answer(AC, COUNTER_AC)]),
+]
+VARIANTS += NEW_VARIANTS
+
+NEW_MUTANTS = [
+    Mutant("running sum added after the comparison", (
+        Edit(EST, "        running += w\n        if u < running:\n            return i\n",
+             "        if u < running:\n            return i\n        running += w\n"),), ("estimators", "control_variate")),
+    Mutant("the offset taken at a second sampled index", (
+        Edit(CV, "return points[i] - (offsets[i] - true_mean(offsets, weights))",
+             "return points[i] - (offsets[sample_index(weights, rng)] - true_mean(offsets, weights))"),),
+        ("control_variate",)),
+    Mutant("softmax over every action, then the valid rows", (
+        Edit(PI, "return torch.softmax(logits[indices], dim=0)", "return torch.softmax(logits, dim=0)[indices]"),),
+        ("softmax_policy",)),
+    Mutant("get_action choosing uniformly with self.rng", (
+        Edit(PI, "        index = int(torch.multinomial(probabilities, 1, generator=self.generator))\n"
+                 "        return self.actions(state)[index]\n",
+             "        return self.rng.choice(self.actions(state))\n"),), ("softmax_policy",)),
+    Mutant("rewards-to-go without the discount", (
+        Edit(RB, "to_go = step_reward + self.discount * to_go", "to_go = step_reward + to_go"),), ("reinforce_baseline",)),
+    Mutant("actor-critic TD error from the critic after its step", (
+        Edit(AC, "        policy_loss = -self.step_weight * delta.detach() * log_probability\n"
+                 "        value_loss = 0.5 * delta ** 2\n"
+                 "        self.policy_optimizer.zero_grad()\n"
+                 "        self.value_optimizer.zero_grad()\n"
+                 "        (policy_loss + value_loss).backward()\n"
+                 "        self.policy_optimizer.step()\n"
+                 "        self.value_optimizer.step()\n",
+             "        self.value_optimizer.zero_grad()\n"
+                 "        (0.5 * delta ** 2).backward()\n"
+                 "        self.value_optimizer.step()\n"
+                 "        delta = target - self.state_value(state)\n"
+                 "        self.policy_optimizer.zero_grad()\n"
+                 "        (-self.step_weight * delta.detach() * log_probability).backward()\n"
+                 "        self.policy_optimizer.step()\n"),), ("actor_critic",)),
+]
+MUTANTS += NEW_MUTANTS
 
 def mutant_submission(mutant: Mutant) -> Submission:
     return Submission(mutant.name.replace(" ", "_").replace(",", "").replace("(", "").replace(")", "").replace("^", ""),
