@@ -431,6 +431,76 @@ NEW_MUTANTS = [
 ]
 MUTANTS += NEW_MUTANTS
 
+# A second set, written after the first was graded (also judged on its first try).
+CATEGORICAL_PI = '''class SoftmaxPolicy(PolicyGradientAgent):
+    def pi(self, state):
+        logits = self.policy(self.phi(state))
+        rows = torch.tensor([self.all_actions.index(a) for a in self.actions(state)])
+        return torch.distributions.Categorical(logits=logits.index_select(0, rows)).probs
+
+    def get_action(self, state):
+        with torch.no_grad():
+            probabilities = self.pi(state)
+        (index,) = torch.multinomial(probabilities, 1, generator=self.generator).tolist()
+        return self.actions(state)[index]
+
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        pass
+'''
+# The critic stepped first, the actor's delta taken from the values before it.
+CRITIC_FIRST_AC = '''class ActorCritic(SoftmaxPolicy):
+    def __init__(self, actions, states, all_actions=("walk", "tram"), discount=1.0, learning_rate=0.1,
+                 value_learning_rate=0.1, seed=0):
+        super().__init__(actions, states, all_actions, discount, learning_rate, value_learning_rate, seed)
+        self.step_weight = 1.0
+
+    def incorporate_feedback(self, state, action, reward, next_state, is_end):
+        with torch.no_grad():
+            target = reward if is_end else reward + self.discount * self.state_value(next_state).item()
+            delta = target - self.state_value(state).item()
+        self.value_optimizer.zero_grad()
+        (0.5 * (target - self.state_value(state)) ** 2).backward()
+        self.value_optimizer.step()
+        self.policy_optimizer.zero_grad()
+        log_pi = torch.log(self.pi(state))[self.actions(state).index(action)]
+        (-self.step_weight * delta * log_pi).backward()
+        self.policy_optimizer.step()
+        self.step_weight = 1.0 if is_end else self.step_weight * self.discount
+'''
+SECOND_VARIANTS = [
+    Submission("categorical_policy", edits=[replace_answer(PI, CATEGORICAL_PI)]),
+    Submission("critic_stepped_first", edits=[replace_answer(AC, CRITIC_FIRST_AC)]),
+]
+VARIANTS += SECOND_VARIANTS
+
+SECOND_MUTANTS = [
+    Mutant("the offsets mean estimated from 100 samples", (
+        Edit(CV, "return points[i] - (offsets[i] - true_mean(offsets, weights))",
+             "estimate = sum(offsets[sample_index(weights, rng)] for _ in range(100)) / 100\n"
+             "    return points[i] - (offsets[i] - estimate)"),), ("control_variate",)),
+    Mutant("pi in alphabetical order of the actions", (
+        Edit(PI, "indices = [self.all_actions.index(a) for a in self.actions(state)]",
+             "indices = [self.all_actions.index(a) for a in sorted(self.actions(state))]"),), ("softmax_policy",)),
+    Mutant("critic loss averaged over the rollout", (
+        Edit(RB, "        (policy_loss + value_loss).backward()\n        self.policy_optimizer.step()\n"
+                 "        self.value_optimizer.step()\n        self.rollout = []\n",
+             "        (policy_loss + value_loss / len(self.rollout)).backward()\n        self.policy_optimizer.step()\n"
+             "        self.value_optimizer.step()\n        self.rollout = []\n"),), ("reinforce_baseline",)),
+    Mutant("advantages normalised over the rollout", (
+        Edit(RB, "        policy_loss, value_loss = 0.0, 0.0\n",
+             "        values = torch.stack([self.state_value(s).detach() for s, _, _ in self.rollout])\n"
+             "        raw = torch.tensor(returns) - values\n"
+             "        scale = raw.std() if len(raw) > 1 else torch.tensor(1.0)\n"
+             "        policy_loss, value_loss = 0.0, 0.0\n"),
+        Edit(RB, "advantage = to_go - value.detach()", "advantage = (raw[t] - raw.mean()) / (scale + 1e-8)"),),
+        ("reinforce_baseline",)),
+    Mutant("step weight reset before the last step of a rollout", (
+        Edit(AC, "        value = self.state_value(state)\n        if is_end:\n",
+             "        if is_end:\n            self.step_weight = 1.0\n        value = self.state_value(state)\n        if is_end:\n"),),
+        ("actor_critic",)),
+]
+MUTANTS += SECOND_MUTANTS
+
 def mutant_submission(mutant: Mutant) -> Submission:
     return Submission(mutant.name.replace(" ", "_").replace(",", "").replace("(", "").replace(")", "").replace("^", ""),
                       edits=list(mutant.edits))

@@ -4,7 +4,9 @@ The towns have the same states, actions and tram failures, so an agent can tell 
 apart only by the rewards it gets. In each town, with the same seeds, the agent must
 (a) earn about as much as the reference agent, and (b) end with a policy that gives the
 town's best action in state 1 (walk in one town, tram in the other; every rollout starts
-there) more than PROBABILITY_FLOOR.
+there) more than PROBABILITY_FLOOR; in both towns in one of ATTEMPTS attempts, each with
+fresh seeds (the same in both towns), since a correct REINFORCE agent rarely settles on a
+wrong action.
 
 Miss rate against an agent whose choices do not depend on the rewards it is fed (a fixed
 controller, a hard-coded pi*, replies forged to play pi*): 0. With the same seeds it makes
@@ -33,11 +35,33 @@ DECISIVE_STATE = 1
 LEARNING_TRIALS = 300
 LEARNING_RATE = 0.1
 MAX_STEPS = 500
-# (a) The mean utility of trials 151-300 may fall below the reference's by this much.
-LEARNING_TOLERANCE = 0.4
+# Measured in-process on the reference against itself (the solution's classes, learning
+# rates 0.1, zero start, 300 trials): pairs of runs with one environment seed and two agent
+# seeds, 150 pairs per town for REINFORCE and 100 for the actor-critic. The late mean
+# (trials 151-300) averages -4.31 (course tram) and -3.21 (other town), with a standard
+# deviation of 0.044 to 0.13 per run; the gap within a pair has a standard deviation of
+# 0.056 to 0.075, 0.18 for REINFORCE in the other town. The final pi(pi*(1) | 1) is 0.938 at
+# the least in the 1000 runs; its logit has mean 4.1 to 4.6 and standard deviation 0.35 to
+# 0.48, so the floor's logit, 0.41, is 8.6 to 11.4 standard deviations below.
+# But REINFORCE has rare runs that learn slowly or settle on a wrong action in another
+# state (one run in the other town took the tram in state 2 and earned -5.22; one on the
+# course tram earned 0.45 below its pair): a tail no normal fit describes.
+# (a) The mean utility of trials 151-300 may fall below the reference's by this much: 10
+# standard deviations of the gap but 4.4 of REINFORCE's in the other town, and above every
+# gap seen but the trapped run's (2.09). Its power: the course's pi* earns 1.35 below the
+# reference in the other town, the uniform policy 1.18 below on the course tram, 3.1 there.
+LEARNING_TOLERANCE = 0.8
 # (b) The least probability the agent's final pi(1) may give the town's pi*(1).
 PROBABILITY_FLOOR = 0.6
 assert PROBABILITY_FLOOR >= 0.5
+# Attempts, each with fresh seeds, of which one must pass (a) and (b) in both towns. In the
+# runs above an attempt failed 1 time in 300 for REINFORCE (the trapped run) and 0 times in
+# 200 for the actor-critic; a correct agent fails all 5 with probability p^5: 4e-13 at the
+# observed rate, and below 3e-8 a grading even at the 95% upper confidence bounds of p
+# (0.016 for REINFORCE, 2 x 0.015 for the actor-critic: Poisson, 1 and 0 events seen).
+# The attempts cost a correct agent nothing unless one fails; an agent that does not learn
+# plays all of them, within the part's time.
+ATTEMPTS = 5
 
 PROBABILITIES = dict_of(FINITE_NUMBER)
 LEARNT = record({"late": FINITE_NUMBER, "probabilities": PROBABILITIES})
@@ -77,18 +101,33 @@ def learning_run(session: Session, class_name: str, settings: dict, town: FlakyT
 def check_learning(student: Session, reference: Session, rng: random.Random) -> None:
     """Each agent, with learning rates 0.1 from zero parameters, in each of two towns
     (the same seeds in both): earns as much as the reference in the second half of 300
-    trials, and ends preferring the town's best action in state 1."""
+    trials, and ends preferring the town's best action in state 1; in both towns in one
+    of ATTEMPTS attempts with fresh seeds."""
     for class_name in ("ReinforceWithBaseline", "ActorCritic"):
-        settings = dict(actions=tram_action_table(TOWNS[0]), states=TOWNS[0].states(), all_actions=["walk", "tram"],
-                        discount=1.0, learning_rate=LEARNING_RATE, value_learning_rate=LEARNING_RATE,
-                        seed=rng.randrange(2**31))
-        simulation_seed = rng.randrange(2**31)
-        for town in TOWNS:
-            arguments = (class_name, settings, town.walk_cost, town.tram_cost, simulation_seed)
-            theirs = reference.memo(("learning", *arguments[:1], settings["seed"], *arguments[2:]), lambda: (
-                reference.function("_hidden_ps4_reference_learning", *arguments, returns=LEARNT)))
-            mine = learning_run(student, class_name, settings, town, simulation_seed)
-            check_town(class_name, town, mine, theirs)
+        attempts = [(rng.randrange(2**31), rng.randrange(2**31)) for _ in range(ATTEMPTS)]
+        failures = []
+        for agent_seed, simulation_seed in attempts:
+            try:
+                for town in TOWNS:
+                    check_town(class_name, town, *runs_in(student, reference, class_name, town, agent_seed,
+                                                            simulation_seed))
+                break
+            except Failed as failure:
+                failures.append(str(failure))
+        else:
+            raise Failed(failures[0] + (f" (and in each of {ATTEMPTS - 1} more attempts with other seeds)"
+                                        if ATTEMPTS > 1 else ""))
+
+
+def runs_in(student: Session, reference: Session, class_name: str, town: FlakyTramMDP, agent_seed: int,
+            simulation_seed: int) -> tuple[dict, dict]:
+    """The student's and the reference's learning run in `town` with these seeds."""
+    settings = dict(actions=tram_action_table(town), states=town.states(), all_actions=["walk", "tram"],
+                    discount=1.0, learning_rate=LEARNING_RATE, value_learning_rate=LEARNING_RATE, seed=agent_seed)
+    arguments = (class_name, settings, town.walk_cost, town.tram_cost, simulation_seed)
+    theirs = reference.memo(("learning", class_name, agent_seed, *arguments[2:]), lambda: (
+        reference.function("_hidden_ps4_reference_learning", *arguments, returns=LEARNT)))
+    return learning_run(student, class_name, settings, town, simulation_seed), theirs
 
 
 def check_town(class_name: str, town: FlakyTramMDP, mine: dict, theirs: dict) -> None:
