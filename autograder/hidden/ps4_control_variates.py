@@ -96,8 +96,8 @@ def random_configuration(rng: random.Random) -> tuple[list, list]:
 
 
 def check_estimators(student: Session, reference: Session, rng: random.Random) -> None:
-    """true_mean exactly (any real scalar); single_sample, two_sample_mean and noisy_sample
-    unbiased with the variance of independent draws, and fixed by the seed."""
+    """true_mean to float32 precision (any real scalar); single_sample, two_sample_mean
+    and noisy_sample unbiased with the variance of independent draws, and fixed by the seed."""
     configurations = ESTIMATOR_CONFIGURATIONS + [random_configuration(rng)]
     for points, weights in configurations:
         got = student.function("true_mean", points, weights, returns=FINITE_NUMBER)
@@ -233,7 +233,8 @@ SAME_SEED_CALLS = 100
 def check_softmax_policy(student: Session, reference: Session, rng: random.Random) -> None:
     """pi(s) is the softmax of the valid actions' logits (rows all_actions.index(a), on a
     tram of any size); get_action samples from it with the agent's own generator."""
-    cases = [(MDP, ACTION_ORDERS[0], None), (MDP, ACTION_ORDERS[1], (1.0, 2.4)), (LARGER_MDP, ACTION_ORDERS[0], (1.0, 2.4))]
+    cases = [(MDP, ACTION_ORDERS[0], None), (MDP, ACTION_ORDERS[1], (1.0, 2.4)),
+             (LARGER_MDP, ACTION_ORDERS[0], (1.0, 2.4))]
     for mdp, order, gap in cases:
         settings = agent_settings(mdp, rng, order)
         parameters = random_parameters(mdp, rng, gap) if gap else None
