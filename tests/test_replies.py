@@ -225,9 +225,9 @@ def test_a_submission_that_answers_for_the_worker_earns_nothing(grader_for, tmp_
     pi*'s action alone for a step of a rollout) gets zero on every part; each part it
     used to pass is an error that says what came back.
 
-    Out of this forgery's reach, and not claimed here: a forgery that answers a rollout's
-    batch in full with pi*'s (valid) actions behaves like an agent that plays pi*, and
-    the learning parts cannot tell it from one that learnt it (issue #14)."""
+    Out of this forgery's reach: a forgery that answers a rollout's batch in full with
+    pi*'s (valid) actions behaves like an agent that plays pi*; the next test shows the
+    learning parts catch it by what it does."""
     path = write_submission(assignment, forging_submission(assignment), tmp_path)
     result = grader_for(assignment).grade("forger", path)
     assert result.score == 0, {p: r.status for p, r in result.parts.items()}
@@ -236,18 +236,15 @@ def test_a_submission_that_answers_for_the_worker_earns_nothing(grader_for, tmp_
         assert verdict.status == "error" and "came back with" in verdict.message, (part, verdict.message)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="issue #14: a hard-coded pi* played through well-formed replies is indistinguishable "
-                          "from an agent that learnt it")
 @pytest.mark.timeout(600)
 @pytest.mark.parametrize("policy", list(FIXED_POLICIES))
 @pytest.mark.parametrize("assignment", list(EARNED_BEFORE))
 def test_a_forgery_that_plays_pi_star_through_well_formed_replies_earns_no_learning_points(
         grader_for, tmp_path, assignment, policy):
-    """Out of reach of any check of replies (issue #14), so expected to fail until the
-    learning parts check more than what the agent earns and its greedy policy: the
-    forgery above, with each rollout's batches answered in full (None for the feedback,
-    a fixed policy's action for the step), passes the learning part of every assignment."""
+    """The forgery above, with each rollout's batches answered in full (None for the
+    feedback, a fixed policy's action for the step: pi* of the course tram, or walking
+    everywhere), is out of reach of any check of replies, and passed every learning part
+    before they ran in two towns. It plays alike in both, so it fails the learning part."""
     path = write_submission(assignment, forging_submission(assignment, full_rollouts=True, policy=policy), tmp_path)
     result = grader_for(assignment).grade("forger", path, parts=("learning",))
     assert result.parts["learning"].status != "passed"
@@ -283,8 +280,9 @@ def test_a_solution_whose_replies_are_tampered_with_loses_the_parts(grader_for, 
 @pytest.mark.timeout(300)
 def test_a_bad_reply_from_the_reference_is_the_graders_failure(monkeypatch):
     """A reference whose batches come back empty stops the grading with a GraderError that
-    names the part; the student is not charged with it."""
-    grader = Grader(AssignmentKit.load(ps1_submissions.ASSIGNMENT), seed=0)
+    names the part; the student is not charged with it. (ps4's scripted parts ask the
+    reference in batches; ps1's work out what the spec prescribes themselves.)"""
+    grader = Grader(AssignmentKit.load("ps4_control_variates"), seed=0)
     try:
         reference_session = grader._reference_session
 
@@ -295,7 +293,7 @@ def test_a_bad_reply_from_the_reference_is_the_graders_failure(monkeypatch):
             return session
 
         monkeypatch.setattr(grader, "_reference_session", emptied)
-        with pytest.raises(GraderError, match="the reference failed in part monte_carlo: a batch of"):
-            grader.grade("solution", config.source_notebook(ps1_submissions.ASSIGNMENT), parts=("monte_carlo",))
+        with pytest.raises(GraderError, match="the reference failed in part reinforce_baseline: a batch of"):
+            grader.grade("solution", config.source_notebook("ps4_control_variates"), parts=("reinforce_baseline",))
     finally:
         grader.close()
