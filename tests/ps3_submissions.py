@@ -63,6 +63,36 @@ MUTANTS = [
     Mutant("discount ignored", (Edit(ANSWER, "sum(self.discount ** t * step_reward", "sum(step_reward"),),
            ("feedback",)),
     # The lecture's loss: cross-entropy over every action, so invalid logits get gradients.
+    # Issue 14. Randomness from a generator other agents share: two agents built with the
+    # same seed choose differently.
+    Mutant("sampling with torch's global generator", (
+        Edit(ANSWER, SAMPLE, "return self.actions(state)[int(torch.multinomial(torch.tensor(probabilities), 1))]"),),
+        ("sampling",)),
+    Mutant("sampling with Python's random module", (
+        Edit(ANSWER, SAMPLE, "return random.choices(self.actions(state), weights=probabilities)[0]"),),
+        ("sampling",)),
+    # Always the likelier action, with a pi that agrees (one-hot on it): checked against its
+    # own pi alone, get_action looked right.
+    Mutant("argmax, with a one-hot pi to match", (
+        Edit(ANSWER, SOFTMAX, "probabilities = torch.softmax(logits[rows], dim=0)\n"
+                              "        return (probabilities == probabilities.max()).float()"),
+        Edit(ANSWER, SAMPLE, "return self.actions(state)[probabilities.index(max(probabilities))]")),
+        ("sampling",)),
+    # "An agent never sees the MDP": these read the notebook's own tram instead of self.actions.
+    Mutant("get_action reads the notebook's mdp", (
+        Edit(ANSWER, SAMPLE, "return self.rng.choices(mdp.actions(state), weights=probabilities)[0]"),),
+        ("sampling",)),
+    Mutant("incorporate_feedback reads the notebook's mdp", (
+        Edit(ANSWER, "[self.actions(step_state).index(step_action)]", "[mdp.actions(step_state).index(step_action)]"),),
+        ("feedback",)),
+    # A controller that plays the course tram's pi* (from value iteration), learning nothing;
+    # its pi says so (one-hot on pi*'s action).
+    Mutant("a fixed controller that plays pi* of the course tram", (
+        Edit(ANSWER, SOFTMAX, "best = optimal.policy[state]\n"
+                              "        return torch.tensor([1.0 if a == best else 0.0 for a in self.actions(state)])"),
+        Edit(ANSWER, SAMPLE, "return self.actions(state)[probabilities.index(max(probabilities))]"),
+        Edit(ANSWER, "self.rollout.append((state, action, reward))", "return")),
+        ("sampling", "learning")),
     Mutant("cross-entropy over every action in the loss", (Edit(ANSWER, ONE_STEP, '''        targets = torch.tensor([self.all_actions.index(a) for _, a, _ in self.rollout])
         logits = torch.stack([self.model(self.phi(s)) for s, _, _ in self.rollout])
         loss = utility * torch.nn.functional.cross_entropy(logits, targets, reduction="sum")
