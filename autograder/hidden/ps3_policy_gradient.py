@@ -3,9 +3,11 @@
 Every part judges behaviour, never one implementation:
 - `policy`: pi(state) against the softmax over the valid actions of logits the test
   writes into the agent (one entry per valid action, summing to one);
-- `sampling`: get_action's frequencies against the agent's own pi, and only valid actions;
+- `sampling`: get_action's frequencies against the agent's own pi (or the softmax
+  policy, where that pi is degenerate), only valid actions, on a tram the notebook does
+  not have; two agents built with the same seed choose alike;
 - `feedback`: the parameters after every step of scripted rollouts, from a fixed
-  initialisation, against the reference agent fed the same script;
+  initialisation, against the reference agent fed the same script, on trams of three sizes;
 - `learning`: the agent on the flaky tram, against the reference agent.
 """
 
@@ -17,9 +19,18 @@ import statistics
 
 from rlcourse import FlakyTramMDP, simulate, value_iteration
 
-from ..replies import ANYTHING, FINITE_NUMBER, matrix_of, valid_action
+from ..replies import ANYTHING, FINITE_NUMBER, matrix_of
 from ..session import Agent, RemoteAgent, Session
-from .common import Failed, Part, describe_step, expect, expect_frequency, scripted_rollout, tram_action_table
+from .common import (
+    Failed,
+    Part,
+    describe_step,
+    expect,
+    expect_frequency,
+    expect_same_seed_alike,
+    scripted_rollout,
+    tram_action_table,
+)
 
 MDP = FlakyTramMDP(num_locs=6, failure_prob=0.1)
 LARGER_MDP = FlakyTramMDP(num_locs=8, failure_prob=0.1)
@@ -80,6 +91,8 @@ def as_probabilities(value, state, valid) -> list[float]:
     """What pi(state) returned, as a list of floats, or Failed saying what is wrong with it."""
     try:
         items = value.tolist() if hasattr(value, "tolist") else list(value)
+        if not isinstance(items, list):  # a 0-d array: one number, not a 1-D tensor
+            raise TypeError
     except TypeError:
         raise Failed(f"pi({state}) returned {value!r}; it should return a 1-D tensor of probabilities, "
                      f"one per valid action {valid}") from None
@@ -148,29 +161,79 @@ def fmt(values) -> str:
 
 # --- sampling -------------------------------------------------------------------
 
-# Calls of get_action per state with two valid actions (their probabilities are kept in
-# [0.2, 0.8], so always taking the likelier one is far outside the bounds), and per
-# state with one (only validity is checked there).
+# Sampling runs on a tram of another size than the notebook's (8 locations: the tram is
+# valid in state 4, and states 6 and 7 exist), so an agent that reads the notebook's `mdp`
+# instead of self.actions shows.
+SAMPLING_MDP = LARGER_MDP
+# Calls of get_action per state with two valid actions, and per state with one (only
+# validity is checked there).
 CALLS_PER_STATE = 800
 CALLS_PER_FORCED_STATE = 100
+# The written logits give the first valid action a probability in [0.2, 0.3] or [0.7,
+# 0.8] (a logit difference d with |d| in [0.85, 1.39]): far from 1/2, so sampling that
+# pairs the probabilities with the wrong actions, or ignores them, shows; far from 0 and 1,
+# so always taking the likelier action shows. Miss rates (exact binomial sums, computed with
+# binomial_bounds at the check's false alarm of 1e-8 per count, at the worst p of the
+# range, p = 0.7): for one state of 800 calls, an agent that samples uniformly passes with
+# probability 1.6e-9, one that swaps the probabilities (p for 1 - p) 5e-71, and one that
+# always takes the likelier action 0 (800 of 800 is outside the bounds of p <= 0.9). A
+# grading checks 8 such states (4 states, 2 orders of all_actions), all of which a bug
+# must pass.
+LOGIT_GAPS = (0.85, 1.39)
+# The agent's own pi is the yardstick only when it is a distribution over the valid
+# actions whose every entry is at least this (so a frequency check against it has power:
+# an agent that always takes one action gets 800 of 800 calls, outside the bounds of any
+# p <= 0.9); else the softmax policy of the written logits is (so an agent whose pi is
+# one-hot on the action it always takes is judged against the spec's policy).
+MIN_OWN_PROBABILITY = 0.1
+# Calls for the own-generator rule: theta = 0, so each of these choices is a fair coin in
+# states 1 to 3, and two agents that draw independent streams (a generator they share)
+# agree on all of them with probability 2^-48 = 3.6e-15 (the miss rate); a correct agent
+# never fails (no false alarm).
+SAME_SEED_CALLS = [(state,) for state in (1, 2, 3) for _ in range(16)]
+
+
+def sampling_weights(mdp: FlakyTramMDP, all_actions, rng: random.Random) -> list[list[float]]:
+    """Logits with a gap of LOGIT_GAPS between the two valid actions of each state (either
+    sign), and a large logit for the tram where it is not valid."""
+    weight = random_weights(mdp, all_actions, rng, spread=1.0)
+    for column, state in enumerate(mdp.states()):
+        if not mdp.is_end(state) and len(mdp.actions(state)) == 2:
+            gap = rng.uniform(*LOGIT_GAPS) * rng.choice((-1.0, 1.0))
+            weight[0][column] = round(gap / 2, 3)
+            weight[1][column] = round(-gap / 2, 3)
+    return weight
+
+
+def choices_of(agent: Agent, state, valid, calls: int) -> list[str]:
+    """`calls` answers of get_action(state), each a string equal to a valid action (a
+    numpy string is read as the plain string it equals), or Failed saying what came back."""
+    answers = agent.calls("get_action", [(state,)] * calls, returns=ANYTHING)
+    bad = next((a for a in answers if not (isinstance(a, str) and a in valid)), None)
+    if bad is not None:
+        raise Failed(f"get_action({state}) returned {bad!r} ({type(bad).__name__}); it should return one of the "
+                     f"valid actions self.actions({state}) = {valid}, as the string itself")
+    return [str(a) for a in answers]
 
 
 def check_sampling(student: Session, reference: Session, rng: random.Random) -> None:
     """get_action(s) returns valid actions only, each as often as pi(s) says (checked
-    against the agent's own pi when that is a distribution over the valid actions, else
-    against the softmax policy)."""
+    against the agent's own pi when that is a distribution over the valid actions that
+    gives each at least MIN_OWN_PROBABILITY, else against the softmax policy), on a tram
+    of another size than the notebook's; two agents built with the same seed choose alike."""
+    mdp = SAMPLING_MDP
     for order in ACTION_ORDERS:
-        settings = settings_for(MDP, rng, all_actions=list(order))
+        settings = settings_for(mdp, rng, all_actions=list(order))
         agent = student.new("Reinforce", **settings)
-        weight = random_weights(MDP, order, rng, spread=0.69)  # two-action probabilities in [0.2, 0.8]
+        weight = sampling_weights(mdp, order, rng)
         agent.call("set_parameters", weight, returns=ANYTHING)
-        for state in nonend_states(MDP):
-            valid = MDP.actions(state)
+        for state in nonend_states(mdp):
+            valid = mdp.actions(state)
             calls = CALLS_PER_STATE if len(valid) > 1 else CALLS_PER_FORCED_STATE
-            chosen = agent.calls("get_action", [(state,)] * calls, returns=valid_action(valid))
+            chosen = choices_of(agent, state, valid, calls)
             if len(valid) < 2:
                 continue
-            probabilities = own_policy(agent, state, valid) or softmax_policy(MDP, order, weight, state)
+            probabilities = own_policy(agent, state, valid) or softmax_policy(mdp, order, weight, state)
             for action, p in zip(valid, probabilities):
                 expect_frequency(chosen, calls, action, p, lambda count, lo, hi: (
                     f"{describe_settings(settings)} with theta set so that pi({state}) = "
@@ -178,15 +241,18 @@ def check_sampling(student: Session, reference: Session, rng: random.Random) -> 
                     f"{CALLS_PER_STATE} calls; sampling from pi chooses it with probability {p:.4g}, so between "
                     f"{lo} and {hi} times is expected"
                 ))
+    expect_same_seed_alike(student, "Reinforce", settings_for(mdp, rng), "get_action", SAME_SEED_CALLS,
+                           returns=ANYTHING)
 
 
 def own_policy(agent: Agent, state, valid) -> list[float] | None:
-    """The agent's pi(state) if it is a probability distribution over the valid actions."""
+    """The agent's pi(state) if it is a probability distribution over the valid actions
+    that gives each of them at least MIN_OWN_PROBABILITY."""
     try:
         probabilities = as_probabilities(agent.call("pi", state, returns=ANYTHING), state, valid)
     except Failed:
         return None
-    if abs(sum(probabilities) - 1.0) > FLOAT32_TOLERANCE or min(probabilities) < 0.0:
+    if abs(sum(probabilities) - 1.0) > FLOAT32_TOLERANCE or min(probabilities) < MIN_OWN_PROBABILITY:
         return None
     return probabilities
 
@@ -197,12 +263,18 @@ def utility_of(rollout: list[tuple], discount: float) -> float:
     return sum(discount ** t * step[2] for t, step in enumerate(rollout))
 
 
-def feedback_script(rng: random.Random, discount: float) -> list[list[tuple]]:
-    """Three rollouts of the tram with random actions and rewards. Each has a utility far
+# The trams of the scripts: the notebook's, and two of other sizes (every rollout of
+# those visits a state the notebook's tram does not have, or takes the tram in state 4,
+# where the notebook's has none), so an agent that reads the notebook's `mdp` shows.
+FEEDBACK_MDPS = (MDP, LARGER_MDP, FlakyTramMDP(num_locs=7, failure_prob=0.1))
+
+
+def feedback_script(mdp: FlakyTramMDP, rng: random.Random, discount: float) -> list[list[tuple]]:
+    """Three rollouts of `mdp` with random actions and rewards. Each has a utility far
     from 0, and at least one visits a state twice (a tram failure): with one-hot features
     a step per transition only differs from one step per rollout when a state repeats."""
     while True:
-        rollouts = [scripted_rollout(MDP, rng, allow_repeats=True) for _ in range(3)]
+        rollouts = [scripted_rollout(mdp, rng, allow_repeats=True) for _ in range(3)]
         if any(abs(utility_of(r, discount)) < 1.0 for r in rollouts):
             continue
         if any(len({step[0] for step in r}) < len(r) for r in rollouts):
@@ -233,33 +305,33 @@ def as_matrix(value, rows: int, columns: int) -> list[list[float]] | None:
 def check_feedback(student: Session, reference: Session, rng: random.Random) -> None:
     """theta does not move during a rollout; at its end it takes one SGD step on
     -U sum_t log pi(a_t | s_t), with U the discounted utility of that rollout alone."""
-    for k in range(3):
+    for k, mdp in enumerate(FEEDBACK_MDPS):
         # Discounts other than 1 (a missing or shifted discount shows), and 1 once.
-        settings = settings_for(MDP, rng, discount=1.0 if k == 1 else rng.choice([0.5, 0.8, 0.9]))
+        settings = settings_for(mdp, rng, discount=1.0 if k == 1 else rng.choice([0.5, 0.8, 0.9]))
         order = settings["all_actions"]
-        weight = [[round(rng.uniform(-1.0, 1.0), 3) for _ in MDP.states()] for _ in order]
-        rollouts = feedback_script(rng, settings["discount"])
+        weight = [[round(rng.uniform(-1.0, 1.0), 3) for _ in mdp.states()] for _ in order]
+        rollouts = feedback_script(mdp, rng, settings["discount"])
         steps = [step for rollout in rollouts for step in rollout]
         key = ("feedback", describe_settings(settings), settings["seed"], str(weight), tuple(steps))
         expected = reference.memo(key, lambda: parameters_along(reference.new("Reinforce", **settings), weight, steps))
         got = parameters_along(student.new("Reinforce", **settings), weight, steps)
         ends = [sum(len(r) for r in rollouts[:k + 1]) - 1 for k in range(len(rollouts))]
         for index, (mine, want) in enumerate(zip(got, expected, strict=True)):
-            matrix = as_matrix(mine, len(order), len(MDP.states()))
+            matrix = as_matrix(mine, len(order), len(mdp.states()))
             if matrix is None:
                 raise Failed(f"get_parameters() returned {mine!r}; theta should keep its shape "
-                             f"({len(order)}, {len(MDP.states())})")
+                             f"({len(order)}, {len(mdp.states())})")
             for i, action in enumerate(order):
-                for j, state in enumerate(MDP.states()):
+                for j, state in enumerate(mdp.states()):
                     if close32(matrix[i][j], want[i][j]):
                         continue
                     number = next(k for k, end in enumerate(ends) if index <= end)
                     first = ends[number - 1] + 1 if number else 0
                     shown = steps[first:index + 1]
                     mid = index not in ends
-                    before = weight if index == 0 else as_matrix(expected[index - 1], len(order), len(MDP.states()))
+                    before = weight if index == 0 else as_matrix(expected[index - 1], len(order), len(mdp.states()))
                     raise Failed(
-                        f"{describe_settings(settings)}, with theta set to " + describe_weights(MDP, order, weight)
+                        f"{describe_settings(settings)}, with theta set to " + describe_weights(mdp, order, weight)
                         + (f", then {number} rollout(s) of feedback" if number else "")
                         + ": after the feedback\n  " + "\n  ".join(describe_step(s) for s in shown)
                         + f"\nyour theta[{action}, {state}] is {matrix[i][j]:.6g}, but it should be "
