@@ -8,19 +8,19 @@ Every part judges behaviour, never one implementation:
   not have; two agents built with the same seed choose alike;
 - `feedback`: the parameters after every step of scripted rollouts, from a fixed
   initialisation, against the reference agent fed the same script, on trams of three sizes;
-- `learning`: the agent on the flaky tram, against the reference agent.
+- `learning`: the agent in two towns that only their fares tell apart (ps3_learning).
 """
 
 from __future__ import annotations
 
 import math
 import random
-import statistics
 
-from rlcourse import FlakyTramMDP, simulate, value_iteration
+from rlcourse import FlakyTramMDP
 
 from ..replies import ANYTHING, FINITE_NUMBER, matrix_of
-from ..session import Agent, RemoteAgent, Session
+from ..session import Agent, Session
+from . import ps3_learning as learning
 from .common import (
     Failed,
     Part,
@@ -233,11 +233,14 @@ def check_sampling(student: Session, reference: Session, rng: random.Random) -> 
             chosen = choices_of(agent, state, valid, calls)
             if len(valid) < 2:
                 continue
-            probabilities = own_policy(agent, state, valid) or softmax_policy(mdp, order, weight, state)
+            own = own_policy(agent, state, valid)
+            probabilities = own or softmax_policy(mdp, order, weight, state)
+            whose = "" if own else (f" (the softmax of its logits: your pi({state}) does not give each valid action "
+                                    f"at least {MIN_OWN_PROBABILITY})")
             for action, p in zip(valid, probabilities):
                 expect_frequency(chosen, calls, action, p, lambda count, lo, hi: (
                     f"{describe_settings(settings)} with theta set so that pi({state}) = "
-                    f"{fmt(probabilities)} over {valid}: get_action({state}) chose {action!r} {count} times in "
+                    f"{fmt(probabilities)}{whose} over {valid}: get_action({state}) chose {action!r} {count} times in "
                     f"{CALLS_PER_STATE} calls; sampling from pi chooses it with probability {p:.4g}, so between "
                     f"{lo} and {hi} times is expected"
                 ))
@@ -340,62 +343,12 @@ def check_feedback(student: Session, reference: Session, rng: random.Random) -> 
                     )
 
 
-# --- learning on the tram -----------------------------------------------------------
-
-LEARNING_RUNS = 4
-LEARNING_TRIALS = 600
-LEARNING_RATE = 0.01
-# The mean utility over trials 301-600, averaged over the 4 runs, may fall below the
-# reference's by this much. Student and reference see the same environment seeds.
-# Measured in-process on the reference against itself (289 pairs of runs with the same
-# environment seed and different agent seeds): one run's late mean is -4.82 on average
-# (sd 0.19); the difference of two 4-run averages has a standard deviation of 0.13 to
-# 0.14, never passed 0.40 in 72 disjoint groups, and its 1e-4 quantile over 200000
-# resampled groups is -0.52. 0.75 is about 5.6 standard deviations: a correct agent
-# fails it far less than once in a million.
-LEARNING_TOLERANCE = 0.75
-# An agent that does not learn earns what the uniform policy (theta = 0) earns, -5.49,
-# only 0.67 below the reference on average, which the tolerance above lets through. So the
-# 4-run average must also clear this floor. Measured on the same runs: a correct agent's
-# 4-run average has mean -4.82 and standard deviation 0.094, and its 1e-5 quantile over
-# 200000 resampled groups is -5.29; -5.35 is 5.6 standard deviations below the mean. The
-# uniform policy's 4-run average (1200 rollouts) has a standard deviation of about 0.04,
-# so it clears the floor with a probability of about 1e-4.
-LEARNING_FLOOR = -5.35
-
+# --- learning in two towns (see ps3_learning) ----------------------------------------
 
 def check_learning(student: Session, reference: Session, rng: random.Random) -> None:
-    """With learning rate 0.01 on the flaky tram, the agent earns about as much as the
-    reference over the second half of 600 trials (averaged over 4 runs)."""
-    optimal = value_iteration(MDP)
-    seeds = [(rng.randrange(2**31), rng.randrange(2**31)) for _ in range(LEARNING_RUNS)]
-
-    def mean_late_utility(session: Session) -> float:
-        means = []
-        for agent_seed, simulation_seed in seeds:
-            settings = dict(actions=tram_action_table(MDP), states=MDP.states(), discount=MDP.discount(),
-                            learning_rate=LEARNING_RATE, seed=agent_seed)
-            remote = RemoteAgent(session.new("Reinforce", **settings), MDP.actions)
-            try:
-                run = simulate(MDP, remote, LEARNING_TRIALS, seed=simulation_seed, max_steps=500)
-            except (ValueError, RuntimeError) as error:  # an invalid action, or a rollout that never ends
-                raise Failed(f"Reinforce on the flaky tram: {error}") from None
-            remote.flush()
-            means.append(statistics.fmean(run.utilities[LEARNING_TRIALS // 2:]))
-        return statistics.fmean(means)
-
-    theirs = reference.memo(("learning", tuple(seeds)), lambda: mean_late_utility(reference))
-    mine = mean_late_utility(student)
-    earned = (f"Reinforce with learning rate {LEARNING_RATE} earned a mean utility of {mine:.3f} over trials "
-              f"{LEARNING_TRIALS // 2 + 1}-{LEARNING_TRIALS} on the flaky tram (averaged over {LEARNING_RUNS} runs)")
-    expect(mine >= theirs - LEARNING_TOLERANCE, (
-        f"{earned}; the reference earns {theirs:.3f} (V*(1) = {optimal.values[1]:.3f}, the uniform policy about "
-        f"-5.5); more than {LEARNING_TOLERANCE} below it means the agent is not learning"
-    ))
-    expect(mine >= LEARNING_FLOOR, (
-        f"{earned}; the uniform policy (theta = 0) earns about -5.5 and a learning agent well above "
-        f"{LEARNING_FLOOR} (the reference earns {theirs:.3f}), so the agent is not learning"
-    ))
+    """In two towns that only their fares tell apart, the agent earns about what the
+    reference earns, and its pi(1) favours each town's own pi*(1)."""
+    learning.check_learning(student, reference, rng, as_probabilities)
 
 
 PARTS = {
