@@ -93,6 +93,14 @@ MUTANTS = [
         Edit(ANSWER, SAMPLE, "return self.actions(state)[probabilities.index(max(probabilities))]"),
         Edit(ANSWER, "self.rollout.append((state, action, reward))", "return")),
         ("sampling", "learning")),
+    # The first len(valid) rows instead of each action's own row: right for the default
+    # order of all_actions only.
+    Mutant("pi from the first rows of theta", (
+        Edit(ANSWER, "rows = [self.all_actions.index(action) for action in self.actions(state)]",
+             "rows = list(range(len(self.actions(state))))"),), ("policy",)),
+    Mutant("pi reads the notebook's mdp", (
+        Edit(ANSWER, "rows = [self.all_actions.index(action) for action in self.actions(state)]",
+             "rows = [self.all_actions.index(action) for action in mdp.actions(state)]"),), ("policy",)),
     Mutant("cross-entropy over every action in the loss", (Edit(ANSWER, ONE_STEP, '''        targets = torch.tensor([self.all_actions.index(a) for _, a, _ in self.rollout])
         logits = torch.stack([self.model(self.phi(s)) for s, _, _ in self.rollout])
         loss = utility * torch.nn.functional.cross_entropy(logits, targets, reduction="sum")
