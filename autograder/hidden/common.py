@@ -8,11 +8,11 @@ import random
 from dataclasses import dataclass
 from typing import Callable
 
-from rlcourse import FlakyTramMDP
+from rlcourse import FlakyTramMDP, Simulation, simulate
 
 from ..protocol import Table
 from ..replies import is_finite_number
-from ..session import Session
+from ..session import Agent, RemoteAgent, Session
 
 # A correct agent must fail a frequency check less often than this. An assignment
 # makes at most a few dozen such checks, so a correct submission loses a part by bad
@@ -159,3 +159,23 @@ def describe_step(step: tuple) -> str:
     state, action, reward, next_state, is_end = step
     end = "the end of the rollout" if is_end else "not the end"
     return f"(state {state}, action {action!r}, reward {reward:g}, next state {next_state}, {end})"
+
+
+def describe_town(town) -> str:
+    """A tram town as the feedback names it: by its fares (the agent is told nothing else)."""
+    return f"the tram town where walking costs {town.walk_cost:g} and the tram {town.tram_cost:g}"
+
+
+def simulate_remote(agent: Agent, town, trials: int, simulation_seed: int, *, max_steps: int = 500,
+                    trace: bool = False, what: str) -> Simulation:
+    """`trials` trials of the student's or the reference's `agent` in `town`, simulated here
+    (in the grader, out of the student's reach) through requests, by `rlcourse.simulate`.
+    An invalid action, or a rollout longer than `max_steps`, fails the part with a message
+    that names `what` (the agent) and the town."""
+    remote = RemoteAgent(agent, town.actions)
+    try:
+        run = simulate(town, remote, trials, seed=simulation_seed, max_steps=max_steps, trace=trace)
+    except (ValueError, RuntimeError) as error:  # an invalid action, or a rollout that never ends
+        raise Failed(f"{what} in {describe_town(town)}: {error}") from None
+    remote.flush()
+    return run

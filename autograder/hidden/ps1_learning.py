@@ -7,11 +7,12 @@ import random
 import statistics
 
 from rlcourse import MDP as MarkovDecisionProcess
-from rlcourse import FlakyTramMDP, simulate, value_iteration
+from rlcourse import FlakyTramMDP, value_iteration
 
 from ..replies import FINITE_NUMBER
-from ..session import Agent, RemoteAgent, Session
-from .common import Failed, expect, tram_action_table
+from ..session import Agent, Session
+from .common import describe_town as common_describe_town
+from .common import expect, simulate_remote, tram_action_table
 from .ps1_scripts import MDP, q_table
 
 
@@ -124,12 +125,8 @@ def late_run(session: Session, class_name: str, settings: dict, simulation_seed:
     requests: the mean utility of the last half, the share of those whose first action
     is the town's pi* there (at the start), and the agent."""
     agent = session.new(class_name, **settings)
-    remote = RemoteAgent(agent, town.actions)
-    try:
-        run = simulate(town, remote, trials, seed=simulation_seed, max_steps=LEARNING_MAX_STEPS, trace=True)
-    except (ValueError, RuntimeError) as error:  # an invalid action, or a rollout that never ends
-        raise Failed(f"{class_name} on {describe_town(town)}: {error}") from None
-    remote.flush()
+    run = simulate_remote(agent, town, trials, simulation_seed, max_steps=LEARNING_MAX_STEPS, trace=True,
+                          what=class_name)
     best = value_iteration(town).policy[town.start_state()]
     late = run.traces[trials // 2:]
     share = sum(trace[0].action == best for trace in late) / len(late)
@@ -144,10 +141,11 @@ def mean_late_utility(session: Session, class_name: str, settings: dict, simulat
 
 
 def describe_town(town) -> str:
+    """The town by its fares, and by its locations where they are not the course tram's."""
     renamed = ""
     if isinstance(town, RenamedTown):
         renamed = f" (locations {town.offset + 1} to {town.offset + town.town.num_locs})"
-    return f"the tram where walking costs {town.walk_cost:g} and the tram {town.tram_cost:g}{renamed}"
+    return common_describe_town(town) + renamed
 
 
 def check_learning(student: Session, reference: Session, rng: random.Random) -> None:

@@ -25,10 +25,10 @@ from __future__ import annotations
 import random
 import statistics
 
-from rlcourse import FlakyTramMDP, simulate, value_iteration
+from rlcourse import FlakyTramMDP, value_iteration
 
 from ..replies import ANYTHING, FINITE_NUMBER, one_of, valid_action
-from ..session import Agent, RemoteAgent, Session
+from ..session import Agent, Session
 from .common import (
     Failed,
     Part,
@@ -38,6 +38,7 @@ from .common import (
     expect_frequency,
     expect_same_seed_alike,
     scripted_rollout,
+    simulate_remote,
     state_action_pairs,
     tram_action_table,
 )
@@ -293,15 +294,10 @@ LEARNING_TOLERANCE = {COURSE_TRAM: 1.0, SWAPPED_FARES: 2.0}
 # that explores half as often (probability 0.9) it is 9.7e-4 per town, 9e-7 for both.
 
 
-def late_utility(session: Session, mdp: FlakyTramMDP, settings: dict, simulation_seed: int, where: str):
+def late_utility(session: Session, mdp: FlakyTramMDP, settings: dict, simulation_seed: int):
     """The agent's mean utility over the last half of LEARNING_TRIALS trials in `mdp`, and the agent."""
     agent = session.new("ParameterizedQLearning", **settings)
-    remote = RemoteAgent(agent, mdp.actions)
-    try:
-        run = simulate(mdp, remote, LEARNING_TRIALS, seed=simulation_seed, max_steps=500)
-    except (ValueError, RuntimeError) as error:  # an invalid action, or a rollout that never ends
-        raise Failed(f"ParameterizedQLearning in {where}: {error}") from None
-    remote.flush()
+    run = simulate_remote(agent, mdp, LEARNING_TRIALS, simulation_seed, what="ParameterizedQLearning")
     return statistics.fmean(run.utilities[LEARNING_TRIALS // 2:]), agent
 
 
@@ -316,8 +312,8 @@ def check_learning(student: Session, reference: Session, rng: random.Random) -> 
                         learning_rate=0.1, seed=rng.randrange(2**31))
         simulation_seed = rng.randrange(2**31)
         theirs = reference.memo(("learning", repr(mdp), settings["seed"], simulation_seed),
-                                lambda: late_utility(reference, mdp, settings, simulation_seed, where)[0])
-        mine, agent = late_utility(student, mdp, settings, simulation_seed, where)
+                                lambda: late_utility(reference, mdp, settings, simulation_seed)[0])
+        mine, agent = late_utility(student, mdp, settings, simulation_seed)
         tolerance = LEARNING_TOLERANCE[where]
         expect(mine >= theirs - tolerance, (
             f"ParameterizedQLearning with epsilon 0.4 and learning rate 0.1 earned a mean utility of {mine:.3f} over "

@@ -17,11 +17,11 @@ from __future__ import annotations
 import random
 import statistics
 
-from rlcourse import FlakyTramMDP, simulate, value_iteration
+from rlcourse import FlakyTramMDP, value_iteration
 
-from ..replies import ANYTHING, Returns
-from ..session import Agent, RemoteAgent, Session
-from .common import Failed, expect, tram_action_table
+from ..replies import ANYTHING
+from ..session import Agent, Session
+from .common import describe_town, expect, simulate_remote, tram_action_table
 
 COURSE_TOWN = FlakyTramMDP(num_locs=6, failure_prob=0.1)
 # Walking dear, the tram cheap: pi*(1) is the tram here, the walk on the course tram
@@ -74,25 +74,8 @@ UTILITY_TOLERANCE = 1.0
 POLICY_FLOOR = 0.6
 
 
-def action_in(valid) -> Returns:
-    """One of the `valid` actions: a string equal to one of them (a numpy string too,
-    read as the plain string it equals)."""
-    valid = list(valid)
-    return Returns(f"one of the valid actions {valid!r} there", lambda value: isinstance(value, str) and value in valid)
-
-
-class LenientRemoteAgent(RemoteAgent):
-    """A RemoteAgent whose get_action may answer any string equal to a valid action."""
-
-    def get_action(self, state):
-        asked = self.agent.request("get_action", state, returns=action_in(self.valid_actions(state)))
-        requests, self.waiting = self.waiting + [asked], []
-        return str(self.agent.session.batch(requests)[-1])
-
-
 def town_name(town: FlakyTramMDP) -> str:
-    return "the course tram" if town is COURSE_TOWN else (
-        f"a tram town where walking costs {town.walk_cost:g} and the tram {town.tram_cost:g}")
+    return "the course tram" if town is COURSE_TOWN else describe_town(town)
 
 
 def learn_in(session: Session, town: FlakyTramMDP, agent_seed: int, simulation_seed: int) -> tuple[float, Agent]:
@@ -101,12 +84,8 @@ def learn_in(session: Session, town: FlakyTramMDP, agent_seed: int, simulation_s
     settings = dict(actions=tram_action_table(town), states=town.states(), discount=town.discount(),
                     learning_rate=LEARNING_RATE, seed=agent_seed)
     agent = session.new("Reinforce", **settings)
-    remote = LenientRemoteAgent(agent, town.actions)
-    try:
-        run = simulate(town, remote, LEARNING_TRIALS, seed=simulation_seed, max_steps=LEARNING_MAX_STEPS)
-    except (ValueError, RuntimeError) as error:  # an invalid action, or a rollout that never ends
-        raise Failed(f"Reinforce on {town_name(town)}: {error}") from None
-    remote.flush()
+    run = simulate_remote(agent, town, LEARNING_TRIALS, simulation_seed, max_steps=LEARNING_MAX_STEPS,
+                          what="Reinforce")
     return statistics.fmean(run.utilities[LEARNING_TRIALS // 2:]), agent
 
 

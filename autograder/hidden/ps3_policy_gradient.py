@@ -18,7 +18,7 @@ import random
 
 from rlcourse import FlakyTramMDP
 
-from ..replies import ANYTHING, FINITE_NUMBER, matrix_of
+from ..replies import ANYTHING, FINITE_NUMBER, canonical, matrix_of, valid_action
 from ..session import Agent, Session
 from . import ps3_learning as learning
 from .common import (
@@ -206,14 +206,10 @@ def sampling_weights(mdp: FlakyTramMDP, all_actions, rng: random.Random) -> list
 
 
 def choices_of(agent: Agent, state, valid, calls: int) -> list[str]:
-    """`calls` answers of get_action(state), each a string equal to a valid action (a
-    numpy string is read as the plain string it equals), or Failed saying what came back."""
-    answers = agent.calls("get_action", [(state,)] * calls, returns=ANYTHING)
-    bad = next((a for a in answers if not (isinstance(a, str) and a in valid)), None)
-    if bad is not None:
-        raise Failed(f"get_action({state}) returned {bad!r} ({type(bad).__name__}); it should return one of the "
-                     f"valid actions self.actions({state}) = {valid}, as the string itself")
-    return [str(a) for a in answers]
+    """`calls` answers of get_action(state), each a valid action (a numpy str holding one
+    is one), as the grader spells them; any other answer is the part's error."""
+    answers = agent.calls("get_action", [(state,)] * calls, returns=valid_action(valid))
+    return [canonical(a, valid) for a in answers]
 
 
 def check_sampling(student: Session, reference: Session, rng: random.Random) -> None:

@@ -20,11 +20,11 @@ from __future__ import annotations
 import random
 import statistics
 
-from rlcourse import FlakyTramMDP, simulate, value_iteration
+from rlcourse import FlakyTramMDP, value_iteration
 
 from ..replies import FINITE_NUMBER, dict_of, record
-from ..session import RemoteAgent, Session
-from .common import Failed, expect, tram_action_table
+from ..session import Session
+from .common import Failed, describe_town, expect, simulate_remote, tram_action_table
 
 # The course tram (walking costs 1, the tram 2) and a town where walking costs 2 and the
 # tram 0.5. pi*(1) is walk in the first (V*(1) = -4.222, riding first -5.444) and tram in
@@ -80,20 +80,11 @@ def _hidden_ps4_reference_learning(class_name, settings, walk_cost, tram_cost, s
 """,)
 
 
-def describe_town(town: FlakyTramMDP) -> str:
-    return f"the town where walking costs {town.walk_cost:g} and the tram {town.tram_cost:g}"
-
-
 def learning_run(session: Session, class_name: str, settings: dict, town: FlakyTramMDP, simulation_seed: int) -> dict:
     """LEARNING_TRIALS trials of a new agent in `town`, simulated here through requests:
     the mean utility of the second half, and the agent's final pi(DECISIVE_STATE)."""
     agent = session.new(class_name, **settings)
-    remote = RemoteAgent(agent, town.actions)
-    try:
-        run = simulate(town, remote, LEARNING_TRIALS, seed=simulation_seed, max_steps=MAX_STEPS)
-    except (ValueError, RuntimeError) as error:  # an invalid action, or a rollout that never ends
-        raise Failed(f"{class_name} in {describe_town(town)}: {error}") from None
-    remote.flush()
+    run = simulate_remote(agent, town, LEARNING_TRIALS, simulation_seed, max_steps=MAX_STEPS, what=class_name)
     return dict(late=statistics.fmean(run.utilities[LEARNING_TRIALS // 2:]),
                 probabilities=agent.call("action_probabilities", DECISIVE_STATE, returns=PROBABILITIES))
 
