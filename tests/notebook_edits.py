@@ -90,3 +90,64 @@ def write_submission(assignment: str, submission: Submission, folder: Path) -> P
     path.parent.mkdir(parents=True, exist_ok=True)
     nbformat.write(notebook, path)
     return path
+
+
+def parts_reached(assignment: str, submission: Submission, parts: dict) -> tuple[str, ...]:
+    """The parts (of `parts`, grade_id -> Part) whose behaviour the submission's edits can
+    change: those whose needed names are defined, directly or through any name their cells
+    mention (a base class, a helper), by a code cell that differs from the base notebook's.
+    A part whose every cell is the base's behaves as the base does, so the base's own
+    grading covers it. Only the cells the grader's program runs count (given, answer and
+    added cells; not test cells or the instructor's demos, see autograder/notebook.py).
+    Conservative: a cell that does not parse reaches every part, and a cell reaches the
+    definitions of every name it mentions anywhere (in a method body too).
+    """
+    import ast
+
+    base = {find_grade_id(cell): cell.source for cell in base_notebook(assignment, submission.base).cells
+            if cell.cell_type == "code"}
+    notebook = base_notebook(assignment, submission.base)
+    for edit in submission.edits:
+        edit.apply(notebook) if isinstance(edit, Edit) else edit(notebook)
+    cells = [cell for cell in notebook.cells if runs_in_the_program(cell)]
+    edited = {i for i, cell in enumerate(cells) if base.get(find_grade_id(cell)) != cell.source}
+    defines: dict[str, set[int]] = {}
+    mentions: list[set[str]] = []
+    for i, cell in enumerate(cells):
+        try:
+            tree = ast.parse(cell.source)
+        except SyntaxError:
+            return tuple(parts)
+        for node in tree.body:
+            targets = [node] if isinstance(node, (ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) else (
+                [t for t in getattr(node, "targets", [getattr(node, "target", None)]) if t is not None]
+                if isinstance(node, (ast.Assign, ast.AnnAssign, ast.AugAssign)) else [])
+            for target in targets:
+                for name in ([target.name] if hasattr(target, "name") else
+                             [n.id for n in ast.walk(target) if isinstance(n, ast.Name)]):
+                    defines.setdefault(name, set()).add(i)
+        mentions.append({n.id for n in ast.walk(tree) if isinstance(n, ast.Name)})
+
+    def reach(names) -> set[int]:
+        seen, todo = set(), [i for name in names for i in defines.get(name, ())]
+        while todo:
+            i = todo.pop()
+            if i not in seen:
+                seen.add(i)
+                todo += [j for name in mentions[i] for j in defines.get(name, ())]
+        return seen
+
+    return tuple(grade_id for grade_id, part in parts.items() if reach(part.needs) & edited)
+
+
+def find_grade_id(cell) -> str | None:
+    return cell.get("metadata", {}).get("nbgrader", {}).get("grade_id")
+
+
+def runs_in_the_program(cell) -> bool:
+    """Whether the grader's program runs this cell: a given (locked) or answer code cell,
+    or a code cell without nbgrader metadata (one the student added)."""
+    if cell.cell_type != "code":
+        return False
+    meta = cell.get("metadata", {}).get("nbgrader")
+    return meta is None or bool(meta.get("solution")) or (bool(meta.get("locked")) and not meta.get("grade"))

@@ -19,7 +19,7 @@ import ps3_submissions
 import ps4_submissions
 from autograder import config
 from autograder.grader import AssignmentKit
-from notebook_edits import write_submission
+from notebook_edits import parts_reached, write_submission
 
 CASES = [ps1_submissions, ps2_submissions, ps3_submissions, ps4_submissions]
 
@@ -67,35 +67,64 @@ def test_the_untouched_student_copy_gets_zero(grader_for, case):
 # Every verdict below must hold whatever seed the hidden tests draw their cases with.
 SEEDS = (0, 1, 2)
 
-VARIANTS = [pytest.param(case, variant, id=f"{case.ASSIGNMENT}-{variant.name}") for case in CASES
-            for variant in case.VARIANTS]
+VARIANTS = [pytest.param(case, variant, seed, id=f"{case.ASSIGNMENT}-{variant.name}-seed{seed}") for case in CASES
+            for variant in case.VARIANTS for seed in SEEDS]
 
 
-@pytest.mark.parametrize("case, variant", VARIANTS)
-def test_a_correct_agent_written_differently_gets_full_marks(grader_for, tmp_path, case, variant):
+@pytest.mark.parametrize("case, variant, seed", VARIANTS)
+def test_a_correct_agent_written_differently_gets_full_marks(grader_for, tmp_path, case, variant, seed):
     """Each variant of each submissions module (other containers, loops, random calls,
-    vectorised losses): full marks under each of the seeds."""
+    vectorised losses) passes, under each of the seeds, every part its edits can reach
+    (`parts_reached`); the parts it leaves as the solution's are the solution's, which
+    the next test grades under each seed."""
     path = write_submission(case.ASSIGNMENT, variant, tmp_path)
-    for seed in SEEDS:
-        result = grader_for(case.ASSIGNMENT, seed).grade(variant.name, path)
-        assert result.score == result.max_score, (seed, {p: r.message for p, r in result.parts.items()
-                                                         if r.status != "passed"})
+    grader = grader_for(case.ASSIGNMENT, seed)
+    parts = parts_reached(case.ASSIGNMENT, variant, grader.kit.parts)
+    assert parts, f"{variant.name} changes no part's behaviour"
+    result = grader.grade(variant.name, path, parts=parts)
+    assert statuses(result) == {part: "passed" for part in parts}, {
+        p: r.message for p, r in result.parts.items() if r.status != "passed"}
 
 
-MUTANTS = [pytest.param(case, mutant, id=f"{case.ASSIGNMENT}-{mutant.name}") for case in CASES
-           for mutant in case.MUTANTS]
+def test_a_variant_reaches_the_parts_whose_code_it_changes():
+    """parts_reached follows every name a part's code mentions: the solution itself reaches
+    no part; ps4 estimators written another way reach the two parts that draw from them
+    (the control variate samples an index with the estimators' helper) and none of the
+    agents'; ps1's epsilon-greedy, which every agent inherits, reaches every part."""
+    from notebook_edits import Submission
+
+    ps4_parts = AssignmentKit.load(ps4_submissions.ASSIGNMENT).parts
+    assert parts_reached(ps4_submissions.ASSIGNMENT, Submission("solution"), ps4_parts) == ()
+    bisect = next(v for v in ps4_submissions.VARIANTS if v.name == "bisect_estimators")
+    assert parts_reached(ps4_submissions.ASSIGNMENT, bisect, ps4_parts) == ("estimators", "control_variate")
+    numpy_actions = next(v for v in ps1_submissions.VARIANTS if v.name == "numpy_str_actions")
+    assert parts_reached(ps1_submissions.ASSIGNMENT, numpy_actions,
+                         AssignmentKit.load(ps1_submissions.ASSIGNMENT).parts) == ps1_submissions.ALL_PARTS
 
 
-@pytest.mark.parametrize("case, mutant", MUTANTS)
-def test_each_classic_bug_loses_its_part(grader_for, tmp_path, case, mutant):
+@pytest.mark.parametrize("seed", [seed for seed in SEEDS if seed != 0])
+@by_assignment(CASES)
+def test_the_solution_gets_full_marks_under_every_seed(grader_for, case, seed):
+    """The solution earns every point whatever seed the hidden tests draw their cases
+    with (seed 0 is the first test's)."""
+    result = grader_for(case.ASSIGNMENT, seed).grade("solution", config.source_notebook(case.ASSIGNMENT))
+    assert result.score == result.max_score == case.TOTAL_POINTS, {
+        p: r.message for p, r in result.parts.items() if r.status != "passed"}
+
+
+MUTANTS = [pytest.param(case, mutant, seed, id=f"{case.ASSIGNMENT}-{mutant.name}-seed{seed}") for case in CASES
+           for mutant in case.MUTANTS for seed in SEEDS]
+
+
+@pytest.mark.parametrize("case, mutant, seed", MUTANTS)
+def test_each_classic_bug_loses_its_part(grader_for, tmp_path, case, mutant, seed):
     """A solution with one classic bug loses the part that bug breaks, with a message,
     under each of the seeds."""
     path = write_submission(case.ASSIGNMENT, case.mutant_submission(mutant), tmp_path)
-    for seed in SEEDS:
-        result = grader_for(case.ASSIGNMENT, seed).grade(mutant.name, path, parts=mutant.loses)
-        for part in mutant.loses:
-            assert result.parts[part].status in ("failed", "error"), f"{mutant.name} kept {part} under seed {seed}"
-            assert result.parts[part].message
+    result = grader_for(case.ASSIGNMENT, seed).grade(mutant.name, path, parts=mutant.loses)
+    for part in mutant.loses:
+        assert result.parts[part].status in ("failed", "error"), f"{mutant.name} kept {part} under seed {seed}"
+        assert result.parts[part].message
 
 
 @by_assignment(CASES)
