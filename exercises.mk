@@ -12,6 +12,7 @@
 NBGRADER_CONFIG := autograder/nbgrader_config
 ASSIGNMENTS := $(sort $(patsubst solutions/%/,%,$(wildcard solutions/*/)))
 
+.PHONY: exercises  # a target, though a folder of that name exists
 exercises: $(STAMP)  ## Strip outputs from solutions/ and regenerate exercises/ from it (nbgrader)
 	$(BIN)/python -m autograder.notebook --strip $(wildcard $(ASSIGNMENTS:%=solutions/%/*.ipynb))
 	@set -e; for assignment in $(ASSIGNMENTS); do \
