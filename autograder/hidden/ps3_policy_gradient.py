@@ -240,8 +240,9 @@ def check_sampling(student: Session, reference: Session, rng: random.Random) -> 
                     f"{CALLS_PER_STATE} calls; sampling from pi chooses it with probability {p:.4g}, so between "
                     f"{lo} and {hi} times is expected"
                 ))
+    # States 1 to 3 have both actions on every tram of 6 locations or more.
     expect_same_seed_alike(student, "Reinforce", settings_for(mdp, rng), "get_action", SAME_SEED_CALLS,
-                           returns=ANYTHING)
+                           returns=valid_action([FlakyTramMDP.WALK, FlakyTramMDP.TRAM]))
 
 
 def own_policy(agent: Agent, state, valid) -> list[float] | None:
