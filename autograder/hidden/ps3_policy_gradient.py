@@ -24,6 +24,7 @@ from . import ps3_learning as learning
 from .common import (
     Failed,
     Part,
+    close,
     describe_step,
     expect,
     expect_frequency,
@@ -41,10 +42,6 @@ ACTION_ORDERS = (("walk", "tram"), ("tram", "walk"))
 # relative to the size of the number, is what two correct agents reach. The smallest
 # difference a tested bug makes is far larger (see the mutants in the tests).
 FLOAT32_TOLERANCE = 1e-5
-
-
-def close32(a, b) -> bool:
-    return abs(a - b) <= FLOAT32_TOLERANCE * max(1.0, abs(b))
 
 
 def settings_for(mdp: FlakyTramMDP, rng: random.Random, **fixed) -> dict:
@@ -323,7 +320,7 @@ def check_feedback(student: Session, reference: Session, rng: random.Random) -> 
                              f"({len(order)}, {len(mdp.states())})")
             for i, action in enumerate(order):
                 for j, state in enumerate(mdp.states()):
-                    if close32(matrix[i][j], want[i][j]):
+                    if close(matrix[i][j], want[i][j], FLOAT32_TOLERANCE):
                         continue
                     number = next(k for k, end in enumerate(ends) if index <= end)
                     first = ends[number - 1] + 1 if number else 0
