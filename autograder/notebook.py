@@ -1,8 +1,9 @@
 """From notebooks to the program the worker runs.
 
 `load_assignment` reads the instructor's source notebook (solutions/<name>/<name>.ipynb)
-into an `Assignment`: its cells in order, each classified by its nbgrader metadata, and
-its graded parts (the test cells) with their points.
+into an `Assignment`: its cells in order, each classified by its nbgrader metadata (with
+nbgrader's own predicates, see `nbgrader_metadata`), and its graded parts (the test cells)
+with their points.
 
 `build_program` turns a student's submission into a `Program`: the list of code cells
 the worker runs, in order. The source decides the order and the given code:
@@ -29,9 +30,8 @@ from typing import Sequence
 import nbformat
 
 from .ipython_syntax import PYTHON_CELL_MAGICS, cell_magic, strip_ipython  # noqa: F401 (re-exported)
+from .nbgrader_metadata import KINDS, grade_id_of, kind_of, points_of
 from .notebook_file import NBFORMAT_MAJOR, SubmissionError, read_notebook
-
-KINDS = ("given", "answer", "test", "markdown", "other")
 
 
 @dataclass(frozen=True)
@@ -114,43 +114,6 @@ class Program:
     origins: list[str] = field(default_factory=list)
 
 
-# --- nbgrader metadata ------------------------------------------------------------
-
-def _nbgrader_meta(cell) -> dict | None:
-    """The cell's nbgrader metadata as a dict with a string grade_id, or None if it has
-    none (or it is not usable: then the cell counts as one without metadata)."""
-    metadata = cell.get("metadata")
-    meta = metadata.get("nbgrader") if isinstance(metadata, dict) else None
-    if not isinstance(meta, dict):
-        return None
-    grade_id = meta.get("grade_id")
-    if not isinstance(grade_id, str) or not grade_id:
-        return None
-    return meta
-
-
-def _kind(cell, meta: dict | None) -> str:
-    if cell.cell_type == "markdown":
-        return "markdown"
-    if cell.cell_type != "code" or meta is None:
-        return "other"
-    if meta.get("solution"):
-        return "answer"
-    if meta.get("grade"):
-        return "test"
-    if meta.get("locked"):
-        return "given"
-    return "other"
-
-
-def _points(meta: dict) -> float:
-    points = meta.get("points", 0)
-    try:
-        return float(points)
-    except (TypeError, ValueError):
-        raise ValueError(f"test cell {meta['grade_id']!r} has points {points!r}, which is not a number") from None
-
-
 def load_assignment(source: str | Path) -> Assignment:
     """Read the instructor's source notebook `source` (a path; the assignment is named
     after the file) into an Assignment. A problem here is the instructor's: it raises
@@ -162,14 +125,12 @@ def load_assignment(source: str | Path) -> Assignment:
         raise ValueError(f"the source notebook cannot be read: {error}") from None
     cells, seen = [], set()
     for index, cell in enumerate(nb.cells):
-        meta = _nbgrader_meta(cell)
-        kind = _kind(cell, meta)
-        grade_id = meta["grade_id"] if meta is not None else None
+        kind, grade_id = kind_of(cell), grade_id_of(cell)
         if grade_id is not None:
             if grade_id in seen:
                 raise ValueError(f"{path}: the grade_id {grade_id!r} is used by more than one cell")
             seen.add(grade_id)
-        points = _points(meta) if kind == "test" else None
+        points = points_of(cell) if kind == "test" else None
         cells.append(Cell(index, kind, cell.cell_type, grade_id, cell.source, points))
     return Assignment(path.stem, path, tuple(cells))
 
@@ -204,8 +165,7 @@ def build_program(assignment: Assignment, submission_path: str | Path) -> Progra
     added_after: dict[int | None, list[tuple[int, object]]] = {}
     anchor: int | None = None  # the source index of the last known cell seen so far
     for position, cell in enumerate(nb.cells):
-        meta = _nbgrader_meta(cell)
-        grade_id = meta["grade_id"] if meta is not None else None
+        grade_id = grade_id_of(cell)
         if grade_id in known:
             copies.setdefault(grade_id, []).append((position, cell))
             anchor = known[grade_id].index
@@ -213,7 +173,7 @@ def build_program(assignment: Assignment, submission_path: str | Path) -> Progra
             added_after.setdefault(anchor, []).append((position, cell))
 
     if not copies:
-        found = sorted({m["grade_id"] for m in map(_nbgrader_meta, nb.cells) if m is not None})
+        found = sorted({grade_id for grade_id in map(grade_id_of, nb.cells) if grade_id is not None})
         other = f" (its graded cells are {', '.join(found)})" if found else ""
         raise SubmissionError(
             f"{path.name} has none of the cells of {assignment.name}{other}; is it the notebook of another "
@@ -229,7 +189,7 @@ def build_program(assignment: Assignment, submission_path: str | Path) -> Progra
     def add_student_cell(position: int, cell, origin: str, added: str | None = None) -> str | None:
         """Append the student's cell (IPython syntax removed) and return its source, or
         None if it is not Python. `added` says where an added cell runs, for its note."""
-        grade_id = (_nbgrader_meta(cell) or {}).get("grade_id")
+        grade_id = grade_id_of(cell)
         source, removed = strip_ipython(cell.source)
         if source is None:
             what = f"cell {position + 1} (a code cell you added)" if added else _describe(grade_id, position)
@@ -286,7 +246,9 @@ def build_program(assignment: Assignment, submission_path: str | Path) -> Progra
                         "does not run; change it back to a code cell"
                     )
                 else:
-                    notes.append(f"answer cell {grade_id} is missing from your notebook; the parts that need it score 0")
+                    notes.append(
+                        f"answer cell {grade_id} is missing from your notebook; the parts that need it score 0"
+                    )
             else:
                 if len(found) > 1:
                     first = code_copies[0][0]
