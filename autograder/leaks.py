@@ -1,10 +1,10 @@
 """What must never reach a student, and a scan for it.
 
-The secret text is read from its sources, never from a hand-kept list: every line
-between `### BEGIN SOLUTION` / `### END SOLUTION` and `### BEGIN HIDDEN TESTS` /
-`### END HIDDEN TESTS` of every instructor notebook in solutions/, and every line of
-the hidden test modules in autograder/hidden/. Only *distinctive* lines count: short
-or generic ones (`else:`, `return total`, an import) could appear anywhere by chance.
+The secret text is read from its sources, never from a hand-kept list: every line of
+the solution and hidden-test regions of every instructor notebook in solutions/ (as
+nbgrader finds them, see `markers`), and every line of the hidden test modules in
+autograder/hidden/. Only *distinctive* lines count: short or generic ones (`else:`,
+`return total`, an import) could appear anywhere by chance.
 """
 
 from __future__ import annotations
@@ -17,11 +17,10 @@ from pathlib import Path
 
 import nbformat
 
-from . import config
+from . import config, markers
 
 # A line must have at least this many characters, not counting spaces, to be distinctive.
 MIN_DISTINCTIVE_CHARS = 24
-REGIONS = (("### BEGIN SOLUTION", "### END SOLUTION"), ("### BEGIN HIDDEN TESTS", "### END HIDDEN TESTS"))
 MARKUP_SUFFIXES = {".html", ".htm"}
 TEXT_SUFFIXES = {".html", ".htm", ".txt", ".md", ".ipynb", ".py", ".js", ".json", ".csv", ".yml", ".yaml", ".toml"}
 
@@ -50,7 +49,8 @@ def distinctive(line: str) -> str | None:
     text = " ".join(line.split())
     if len(text.replace(" ", "")) < MIN_DISTINCTIVE_CHARS:
         return None
-    if text.startswith(("import ", "from ", "#", '"""', "'''")) or text.endswith(":") and text.startswith(("def ", "class ")):
+    header = text.endswith(":") and text.startswith(("def ", "class "))
+    if header or text.startswith(("import ", "from ", "#", '"""', "'''")):
         return None
     return text
 
@@ -61,20 +61,10 @@ def split_notebook(path: Path) -> tuple[list[Secret], list[str]]:
     secrets, public = [], []
     notebook = nbformat.read(path, as_version=4)
     for number, cell in enumerate(notebook.cells, start=1):
-        inside = None
-        for line in cell.source.splitlines():
-            stripped = line.strip()
-            if inside is None:
-                inside = next((end for begin, end in REGIONS if stripped.startswith(begin)), None)
-                if inside is None:
-                    public.append(line)
-                continue
-            if stripped.startswith(inside):
-                inside = None
-                continue
-            text = distinctive(line)
-            if text:
-                secrets.append(Secret(text, f"{path.parent.name} cell {number}"))
+        lines = markers.split(cell.source)
+        origin = f"{path.parent.name} cell {number}"
+        secrets += [Secret(text, origin) for text in map(distinctive, lines.inside) if text]
+        public += lines.outside
     return secrets, public
 
 
