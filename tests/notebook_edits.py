@@ -14,6 +14,7 @@ from pathlib import Path
 import nbformat
 
 from autograder import config
+from autograder.nbgrader_metadata import grade_id_of, kind_of
 
 
 @dataclass(frozen=True)
@@ -52,7 +53,7 @@ class Submission:
 
 def find_cell(notebook, grade_id: str):
     for cell in notebook.cells:
-        if cell.get("metadata", {}).get("nbgrader", {}).get("grade_id") == grade_id:
+        if grade_id_of(cell) == grade_id:
             return cell
     raise AssertionError(f"no cell {grade_id} in the notebook")
 
@@ -104,13 +105,13 @@ def parts_reached(assignment: str, submission: Submission, parts: dict) -> tuple
     """
     import ast
 
-    base = {find_grade_id(cell): cell.source for cell in base_notebook(assignment, submission.base).cells
+    base = {grade_id_of(cell): cell.source for cell in base_notebook(assignment, submission.base).cells
             if cell.cell_type == "code"}
     notebook = base_notebook(assignment, submission.base)
     for edit in submission.edits:
         edit.apply(notebook) if isinstance(edit, Edit) else edit(notebook)
     cells = [cell for cell in notebook.cells if runs_in_the_program(cell)]
-    edited = {i for i, cell in enumerate(cells) if base.get(find_grade_id(cell)) != cell.source}
+    edited = {i for i, cell in enumerate(cells) if base.get(grade_id_of(cell)) != cell.source}
     defines: dict[str, set[int]] = {}
     mentions: list[set[str]] = []
     for i, cell in enumerate(cells):
@@ -140,14 +141,9 @@ def parts_reached(assignment: str, submission: Submission, parts: dict) -> tuple
     return tuple(grade_id for grade_id, part in parts.items() if reach(part.needs) & edited)
 
 
-def find_grade_id(cell) -> str | None:
-    return cell.get("metadata", {}).get("nbgrader", {}).get("grade_id")
-
-
 def runs_in_the_program(cell) -> bool:
     """Whether the grader's program runs this cell: a given (locked) or answer code cell,
     or a code cell without nbgrader metadata (one the student added)."""
     if cell.cell_type != "code":
         return False
-    meta = cell.get("metadata", {}).get("nbgrader")
-    return meta is None or bool(meta.get("solution")) or (bool(meta.get("locked")) and not meta.get("grade"))
+    return grade_id_of(cell) is None or kind_of(cell) in ("given", "answer")

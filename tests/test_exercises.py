@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import filecmp
 import os
-import re
 import subprocess
 import sys
 from pathlib import Path
@@ -16,12 +15,11 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from autograder import config
+from autograder import config, markers
 from autograder.notebook import build_program, load_assignment, strip_notebook
 from rlcourse import FlakyTramMDP
 
 ASSIGNMENTS = sorted(p.name for p in config.SOLUTIONS_DIR.iterdir() if p.is_dir())
-REGION = re.compile(r"^[ \t]*### BEGIN (SOLUTION|HIDDEN TESTS)[ \t]*\n(.*?)^[ \t]*### END \1[ \t]*$", re.M | re.S)
 # How nbgrader names the config file on the command line (see autograder/nbgrader_config.py).
 CONFIG_ARG = f"--JupyterApp.config_file={config.NBGRADER_CONFIG.with_suffix('')}"
 
@@ -98,10 +96,9 @@ def secret_lines(source: Path) -> list[str]:
     nb = nbformat.read(source, as_version=4)
     inside, outside = set(), set()
     for cell in nb.cells:
-        text = cell.source
-        for match in REGION.finditer(text):
-            inside.update(line.strip() for line in match.group(2).splitlines())
-        outside.update(line.strip() for line in REGION.sub("", text).splitlines())
+        lines = markers.split(cell.source)
+        inside.update(line.strip() for line in lines.inside)
+        outside.update(line.strip() for line in lines.outside)
     return sorted(
         line for line in inside - outside
         if len(line) >= 8 and not line.startswith("#")

@@ -11,7 +11,7 @@ import random
 import nbformat
 import pytest
 
-from autograder import config
+from autograder import config, markers
 from autograder.notebook import (
     SubmissionError,
     build_program,
@@ -19,6 +19,7 @@ from autograder.notebook import (
     strip_ipython,
     strip_notebook,
 )
+from autograder.nbgrader_metadata import grade_id_of
 from rlcourse import FlakyTramMDP, simulate, value_iteration
 
 ASSIGNMENT = "ps1_mdp_review"
@@ -28,11 +29,12 @@ RELEASE = config.release_notebook(ASSIGNMENT)
 PARTS = [("epsilon_greedy", 2.0), ("monte_carlo", 3.0), ("sarsa", 2.0), ("q_learning", 2.0), ("learning", 1.0)]
 GIVEN = ["imports", "mdp", "tabular_agent"]
 ANSWERS = ["answer_epsilon_greedy", "answer_monte_carlo", "answer_sarsa", "answer_q_learning"]
+SOLUTION, HIDDEN_TESTS = markers.regions()
 HIDDEN_REGION = (
-    "### BEGIN HIDDEN TESTS\n"
+    f"### {HIDDEN_TESTS.begin}\n"
     "from autograder.in_kernel import run_hidden_part\n"
     'run_hidden_part("ps1_mdp_review", "{grade_id}", globals())\n'
-    "### END HIDDEN TESTS"
+    f"### {HIDDEN_TESTS.end}"
 )
 
 
@@ -53,7 +55,7 @@ def write(tmp_path, nb, name="submission.ipynb"):
 
 
 def index_of(nb, grade_id: str) -> int:
-    return next(i for i, cell in enumerate(nb.cells) if cell.metadata.get("nbgrader", {}).get("grade_id") == grade_id)
+    return next(i for i, cell in enumerate(nb.cells) if grade_id_of(cell) == grade_id)
 
 
 def run_program(program) -> dict:
@@ -112,7 +114,7 @@ def test_every_test_cell_ends_with_its_own_hidden_region(assignment):
 def test_answer_cells_mark_their_solution(assignment):
     """Every answer cell has one SOLUTION region for nbgrader to replace by a stub."""
     for cell in assignment.cells_of("answer"):
-        assert cell.source.count("### BEGIN SOLUTION") == 1 == cell.source.count("### END SOLUTION"), cell.grade_id
+        assert cell.source.count(SOLUTION.begin) == 1 == cell.source.count(SOLUTION.end), cell.grade_id
 
 
 def test_load_assignment_refuses_a_source_with_duplicate_grade_ids(tmp_path):
