@@ -22,11 +22,11 @@ def _nbgrader_utils() -> ModuleType:
     """nbgrader's module `nbgrader.utils`, whose predicates say what a cell is.
 
     Importing it as `nbgrader.utils` first runs nbgrader/__init__.py, which loads nbgrader's
-    server extensions, its gradebook's database layer and nbconvert, many times the
-    grader's own imports; the grader reads the source notebook before its first submission
-    goes out, and the in-kernel hidden tests read it in every student's kernel. So unless
-    nbgrader is loaded already, its utils.py runs on its own, from nbgrader's installed
-    package (it imports nothing of nbgrader).
+    server extensions, its gradebook's database layer and nbconvert; the grader reads the
+    source notebook before its first submission goes out, and the in-kernel hidden tests
+    read it in every student's kernel, and neither should wait for those. Unless nbgrader is
+    loaded already, its utils.py runs on its own, from nbgrader's installed package (it
+    imports nothing of nbgrader).
     """
     if "nbgrader.utils" in sys.modules:
         return sys.modules["nbgrader.utils"]

@@ -86,7 +86,7 @@ def adversarial_cell(copies: int) -> str:
 
 @pytest.mark.timeout(30)
 def test_magic_looking_lines_in_brackets_take_linear_time():
-    """2,000 magic-looking lines inside brackets (about 30 KB, once a minute of CPU) are read in
+    """2,000 magic-looking lines inside brackets (about 30 KB) are read in
     well under two seconds and little memory, and none is removed."""
     source = magic_lines_in_brackets(2_000)
     assert cpu_seconds(strip_ipython, source) < 2.0
