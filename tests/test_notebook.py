@@ -147,7 +147,7 @@ def test_student_copy_gives_stubs(assignment):
     assert program.cells[: len(GIVEN)] == [assignment.cell(gid).source for gid in GIVEN]
     for grade_id, source in program.answers.items():
         assert "raise NotImplementedError()" in source, grade_id
-        assert "BEGIN SOLUTION" not in source, grade_id
+        assert SOLUTION.begin not in source, grade_id
     namespace = run_program(program)
     agent = namespace["EpsilonGreedyAgent"](FlakyTramMDP().actions, 1.0)
     with pytest.raises(NotImplementedError):
