@@ -28,8 +28,9 @@ from tqdm import tqdm
 # Only light modules here: the grader (nbformat, and torch for the later assignments) and
 # the gradebook (nbgrader) take seconds to import, so `grade` imports the grader once its
 # zygotes are importing theirs, and the gradebook once its grading processes are forked.
-from . import bounds, config, export, feedback, reports, sandbox
+from . import bounds, config, export, feedback, reports
 from .results import report_json
+from .sandbox import Zygotes
 from .submissions import SubmissionPathError, open_submissions
 
 
@@ -89,29 +90,13 @@ def grade(args) -> int:
             write_json(args, [], submissions.not_graded)
             return 0
         processes = min(args.workers, len(submissions))
-        # Their imports run while this process imports the grader.
-        sandbox.start_zygotes(processes, config.WORKER_PRELOAD[args.assignment])
-        from .grader import AssignmentKit, GraderError
-        from .pool import GradingPool
-
-        try:
-            kit = AssignmentKit.load(args.assignment)
-            protected = protected_folders(submissions, args.course)
-            # Before the progress bar (its monitor thread must not be forked); the grading
-            # processes start their workers, and grade their first submissions, while this
-            # process imports nbgrader and makes the gradebook ready (they need neither).
-            with GradingPool(kit, processes, seed=args.seed, protected_paths=protected) as pool:
-                graded = pool.grade(submissions)
-                from . import gradebook
-
-                source = config.source_notebook(args.assignment)
-                db_url = gradebook.db_url(args.course)
-                gradebook.ensure_assignment(args.assignment, args.assignment, source, db_url)
-                with gradebook.Recorder(db_url, assignment=kit.name, notebook=kit.name, source=source) as recorder:
-                    results, interrupted = record_all(graded, kit, len(submissions), args, recorder)
-        except GraderError as error:
-            print(f"grader error (nothing was scored for the affected submission): {error}", file=sys.stderr)
+        with Zygotes() as zygotes:
+            # Their imports run while this process imports the grader.
+            zygotes.start_ahead(processes, config.WORKER_PRELOAD[args.assignment])
+            outcome = grade_all(args, submissions, processes, zygotes)
+        if outcome is None:
             return 1
+        results, interrupted, kit = outcome
     print_summary(results, kit)
     print_not_graded(submissions.not_graded)
     write_json(args, results, submissions.not_graded)
@@ -120,6 +105,33 @@ def grade(args) -> int:
               "their grades are saved, the rest were not touched", file=sys.stderr)
         return 130
     return 0
+
+
+def grade_all(args, submissions, processes: int, zygotes: Zygotes):
+    """Grade `submissions` on `processes` grading processes, recording each result as it
+    arrives; (results, interrupted, kit), or None after a grader error (said on stderr)."""
+    from .grader import AssignmentKit, GraderError
+    from .pool import GradingPool
+
+    try:
+        kit = AssignmentKit.load(args.assignment)
+        protected = protected_folders(submissions, args.course)
+        # Before the progress bar (its monitor thread must not be forked); the grading
+        # processes start their workers, and grade their first submissions, while this
+        # process imports nbgrader and makes the gradebook ready (they need neither).
+        with GradingPool(kit, processes, zygotes=zygotes, seed=args.seed, protected_paths=protected) as pool:
+            graded = pool.grade(submissions)
+            from . import gradebook
+
+            source = config.source_notebook(args.assignment)
+            db_url = gradebook.db_url(args.course)
+            gradebook.ensure_assignment(args.assignment, args.assignment, source, db_url)
+            with gradebook.Recorder(db_url, assignment=kit.name, notebook=kit.name, source=source) as recorder:
+                results, interrupted = record_all(graded, kit, len(submissions), args, recorder)
+    except GraderError as error:
+        print(f"grader error (nothing was scored for the affected submission): {error}", file=sys.stderr)
+        return None
+    return results, interrupted, kit
 
 
 def record_all(graded, kit, count, args, recorder):
@@ -262,8 +274,7 @@ def write_bundle(args) -> int:
 def leave(status: int) -> None:
     """End the command now: everything is written and every process of the grader has
     ended, so the interpreter's own tear-down (freeing torch's and nbgrader's modules, up
-    to a second and a half) is skipped. The grader's own exit handler runs first."""
-    sandbox.close_zygotes()
+    to a second and a half) is skipped; `grade` has closed its zygotes by now."""
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(status)

@@ -9,18 +9,19 @@ from __future__ import annotations
 
 import importlib
 import os
+import random
 import sys
 import traceback
-import random
 from dataclasses import dataclass
 from pathlib import Path
 
 from . import config, protocol
 from .bounds import OUTPUT_CHARS
+from .errors import SandboxError, StudentException, WorkerError, WorkerTimeout
 from .hidden.common import Failed, Part
 from .notebook import Assignment, Program, SubmissionError, build_program, build_reference, load_assignment
 from .results import PartResult, StudentResult, ungraded
-from .sandbox import Limits, SandboxError, StudentException, Worker, WorkerError, WorkerTimeout, on_cpus
+from .sandbox import Limits, Worker, Zygotes, on_cpus
 from .session import WorkerSession
 from .worker_copy import worker_files
 
@@ -65,20 +66,21 @@ class Grader:
     """Grades submissions of one assignment, one at a time per instance (a grading
     process has one; see pool.py). It keeps a reference worker alive between submissions.
 
+    zygotes: the process's zygotes, which fork this grader's workers (its caller owns them).
     part_seconds: when set, the time limit of every part, instead of each part's own
         `Part.seconds` (for tests that stage endless loops and would otherwise wait
         out the real limits); None keeps the parts' limits.
     cpu: the CPU this grader's thread and its workers run on while it grades (None: any).
-        Each hidden test talks to its workers in thousands of round trips; on one CPU a
-        round trip costs microseconds, between two CPUs of a virtual machine far more.
-        Grading processes take one CPU each.
+        Each hidden test talks to its workers in thousands of round trips, and a round trip
+        that stays on one CPU wakes no other. Grading processes take one CPU each.
     """
 
-    def __init__(self, kit: AssignmentKit, *, seed: int = 0, limits: Limits = Limits(), protected_paths=(),
-                 part_seconds: float | None = None, cpu: int | None = None):
+    def __init__(self, kit: AssignmentKit, *, zygotes: Zygotes, seed: int = 0, limits: Limits = Limits(),
+                 protected_paths=(), part_seconds: float | None = None, cpu: int | None = None):
         if part_seconds is not None and not part_seconds > 0:
             raise ValueError(f"part_seconds must be a positive number of seconds, not {part_seconds!r}")
         self.kit = kit
+        self.zygotes = zygotes
         self.seed = seed
         self.limits = limits
         self.protected_paths = tuple(protected_paths)
@@ -98,9 +100,10 @@ class Grader:
     # --- workers ---------------------------------------------------------------
 
     def _launch(self, name: str) -> Worker:
+        """A worker for the "student" or the "reference" (its name and its origin), launched."""
         self._check_not_stopped()
-        worker = Worker(self.limits, protected_paths=self.protected_paths, seed=self.seed, name=name,
-                        preload=self.kit.preload, cpu=self.cpu)
+        worker = Worker(self.limits, zygotes=self.zygotes, protected_paths=self.protected_paths, seed=self.seed,
+                        name=name, preload=self.kit.preload, cpu=self.cpu, origin=name)
         try:
             # The new process imports its libraries on any CPU (on this grader's own it
             # would hold up the student being graded), then moves to `cpu` itself.
@@ -277,12 +280,12 @@ class Grader:
             # A hidden test may catch broadly around code that talks to a worker (a
             # malformed reply is a ValueError too): a worker that stopped, or a failing
             # reference, is not a behaviour that differed, whatever the test made of it.
-            behind = _worker_failure_behind(failure, reference)
+            behind = _worker_failure_behind(failure)
             if behind is None:
                 return PartResult(grade_id, 0.0, points, "failed", str(failure))
-            return self._worker_failure(grade_id, points, behind, reference, seconds, program)
+            return self._worker_failure(grade_id, points, behind, seconds, program)
         except WorkerError as error:
-            return self._worker_failure(grade_id, points, error, reference, seconds, program)
+            return self._worker_failure(grade_id, points, error, seconds, program)
         except GraderError:
             raise
         except Exception as error:  # the hidden test tripped over an answer it did not expect
@@ -292,10 +295,10 @@ class Grader:
                               f"your agent's answers could not be used: {type(error).__name__}: {error}")
         return PartResult(grade_id, points, points, "passed", "")
 
-    def _worker_failure(self, grade_id: str, points: float, error: WorkerError, reference: WorkerSession,
-                        seconds: float, program: Program) -> PartResult:
+    def _worker_failure(self, grade_id: str, points: float, error: WorkerError, seconds: float,
+                        program: Program) -> PartResult:
         """The verdict on a part whose requests failed with `error`."""
-        if getattr(error, "session", None) is reference:
+        if error.origin == "reference":
             raise GraderError(f"the reference failed in part {grade_id}: {error.message}") from error
         if isinstance(error, WorkerTimeout):
             message = (f"this part did not finish within its time limit of {seconds:g} seconds "
@@ -315,7 +318,7 @@ class Grader:
             result.add_note(f"Your code printed:\n{output}", chars=OUTPUT_CHARS, always=True)
 
 
-def _worker_failure_behind(error: BaseException, reference: WorkerSession) -> WorkerError | None:
+def _worker_failure_behind(error: BaseException) -> WorkerError | None:
     """The worker error that `error` was raised while handling, if it makes the verdict:
     any failure of the reference, or a student worker that stopped (timed out, died,
     sent a malformed reply). A StudentException of the student's stays the hidden
@@ -324,8 +327,8 @@ def _worker_failure_behind(error: BaseException, reference: WorkerSession) -> Wo
     cause = error.__cause__ or error.__context__
     while cause is not None and id(cause) not in seen:
         seen.add(id(cause))
-        if isinstance(cause, WorkerError) and hasattr(cause, "session"):
-            if cause.session is reference or not isinstance(cause, StudentException):
+        if isinstance(cause, WorkerError) and cause.origin is not None:
+            if cause.origin == "reference" or not isinstance(cause, StudentException):
                 return cause
         cause = cause.__cause__ or cause.__context__
     return None

@@ -40,6 +40,7 @@ def run_hidden_part(assignment: str, grade_id: str, namespace: dict, seed: int =
     config.check_assignment(assignment)
     part = importlib.import_module(config.ASSIGNMENTS[assignment]).PARTS[grade_id]
     rng = random.Random(f"{seed}:{grade_id}")
-    student, reference = KernelSession(namespace), KernelSession(reference_namespace(assignment))
+    student = KernelSession(namespace, origin="student")
+    reference = KernelSession(reference_namespace(assignment), origin="reference")
     student.seed(rng.randrange(2**31))
     part.check(student, reference, rng)

@@ -12,14 +12,14 @@ writing the gradebook. It sends back each `StudentResult`; only the parent write
 anything (gradebook, feedback, report), so a result is recorded once it has arrived,
 and an interrupt loses none of those.
 
-    with GradingPool(kit, 2, seed=0, protected_paths=paths) as pool:
+    with GradingPool(kit, 2, zygotes=zygotes, seed=0, protected_paths=paths) as pool:
         for submission, result in pool.grade(submissions):
             ...
 
 The processes are forked from the parent (the assignment kit, with its hidden tests and
 the reference's program, is loaded once, before), and run only the grader's own code: the
 students' code runs in their sandboxed workers, forked by the zygote that the parent
-started for them all with `sandbox.start_zygotes`, each process on a socket of its own
+started for them all with `Zygotes.start_ahead`, each process on a socket of its own
 (without one started ahead, each process starts its own zygote). A process that
 is told to stop (the parent's interrupt, its exit, or its end, however it comes) first
 closes its workers, so none is left behind.
@@ -36,9 +36,10 @@ import traceback
 from multiprocessing.connection import Connection, wait
 from typing import Iterable, Iterator
 
-from . import sandbox
 from .grader import AssignmentKit, Grader, GraderError
 from .results import StudentResult, ungraded
+from .sandbox import Zygotes
+from .sandbox.zygotes import wait_for
 
 # How long a grading process may take to close its workers once told to stop.
 STOP_SECONDS = 15.0
@@ -83,22 +84,22 @@ def _end_with_parent(parent_ends: list[Connection]) -> None:
 
 
 def _serve(connection: Connection, index: int, kit: AssignmentKit, cpu: int, next_position, options: dict,
-           parent_ends: list[Connection]) -> None:
+           parent_ends: list[Connection], zygotes: Zygotes) -> None:
     """A grading process: for each batch of (student_id, notebook) received, grade the
     submissions it takes (see `_taken`) and send back their results.
 
     Sent back, for each one taken: ("started", position), then ("result", position,
     StudentResult); ("done",) once none is left to take. Or, once, ("grader_error",
     message), after which the process ends. An interrupt is the parent's to handle (it
-    tells the process to stop).
+    tells the process to stop). `zygotes` is this process's copy of the parent's.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    sandbox.adopt_zygote(index)  # if the parent started one ahead for the processes
+    zygotes.adopt(index)  # if the parent started one ahead for the processes
     grader = None
     try:
         signal.signal(signal.SIGTERM, _raise_stopped)
         _end_with_parent(parent_ends)
-        grader = Grader(kit, cpu=cpu, **options)
+        grader = Grader(kit, zygotes=zygotes, cpu=cpu, **options)
         grader.warm_up()
         while (batch := connection.recv()) is not None:
             for position in _taken(next_position, len(batch)):
@@ -124,7 +125,7 @@ def _serve(connection: Connection, index: int, kit: AssignmentKit, cpu: int, nex
                 if grader is not None:
                     grader.stop()
                     grader.close()
-                sandbox.close_zygotes()  # one it started itself is waited for, and its folder removed
+                zygotes.close()  # one it started itself is waited for, and its folder removed
                 break
             except _Stopped:
                 continue
@@ -149,19 +150,24 @@ def _send_result(connection: Connection, position: int, student_id: str, result:
 
 
 class GradingPool:
-    """`count` grading processes for one assignment; `options` go to each one's Grader."""
+    """`count` grading processes for one assignment; `options` go to each one's Grader.
 
-    def __init__(self, kit: AssignmentKit, count: int, **options):
+    zygotes: the command's zygotes (it owns them): the processes fork their workers from
+        the one started ahead for them (`Zygotes.start_ahead`), or each from its own.
+    """
+
+    def __init__(self, kit: AssignmentKit, count: int, *, zygotes: Zygotes, **options):
         if count < 1:
             raise ValueError(f"a grading pool needs at least one process, not {count}")
         self.kit = kit
         self.count = count
         self.options = options
+        self.zygotes = zygotes
         self._processes: list[multiprocessing.Process] = []
         self._connections: list[Connection] = []
         self._next_position = None  # shared by the processes: the next submission to take
         self._running: set[Connection] = set()  # processes still at work on grade()'s submissions
-        self._zygotes: list = []  # started ahead by sandbox.start_zygotes, for these processes
+        self._zygotes: list = []  # started ahead by Zygotes.start_ahead, for these processes
 
     def __enter__(self) -> GradingPool:
         cpus = sorted(os.sched_getaffinity(0))
@@ -171,13 +177,13 @@ class GradingPool:
             ours, theirs = context.Pipe()
             process = context.Process(target=_serve,
                                       args=(theirs, index, self.kit, cpus[index % len(cpus)], self._next_position,
-                                            self.options, [ours, *self._connections]),
+                                            self.options, [ours, *self._connections], self.zygotes),
                                       name=f"grader-{index + 1}", daemon=True)
             process.start()
             theirs.close()
             self._processes.append(process)
             self._connections.append(ours)
-        self._zygotes = sandbox.release_zygotes()
+        self._zygotes = self.zygotes.release()
         return self
 
     def __exit__(self, *exc_info) -> None:
@@ -245,5 +251,5 @@ class GradingPool:
                 process.join()
         for connection in self._connections:
             connection.close()
-        sandbox.wait_for_zygotes(self._zygotes)
+        wait_for(self._zygotes)
         self._processes, self._connections, self._running, self._zygotes = [], [], set(), []

@@ -3,7 +3,7 @@
 A student's worker is an adversary: its code can reach the worker's own server and answer
 requests itself. So every request a hidden test makes states what its reply must be (a
 `Returns`), and the session checks the reply against it before the test sees it. A reply
-that fails its check is a `BadReply`: the part's status is "error", and its message says
+that fails its check is a `BadReply` (see errors): the part's status is "error", and its message says
 what came back. The checks are small and reusable:
 
     agent.calls("get_action", [(state,)] * 1000, returns=valid_action(mdp.actions(state)))
@@ -23,8 +23,6 @@ import reprlib
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable
 
-from .sandbox import WorkerError
-
 # How much of a value a message shows (reprlib cuts long lists, strings and nesting).
 _SHOWN = reprlib.Repr()
 _SHOWN.maxlist = _SHOWN.maxtuple = _SHOWN.maxdict = _SHOWN.maxset = 8
@@ -38,18 +36,6 @@ def shown(value: Any) -> str:
         return _SHOWN.repr(value)[:300]
     except Exception:  # a decoded reply is plain data, but a kernel session's may be anything
         return f"a {type(value).__name__}"
-
-
-class BadReply(WorkerError):
-    """A reply that is not what its request must return: the part's status is "error".
-
-    session: the session whose reply it was, so the grader can tell a student's bad
-        reply (that part's error) from the reference's (the grader's own failure).
-    """
-
-    def __init__(self, message: str, session=None):
-        super().__init__(message, "error")
-        self.session = session
 
 
 @dataclass(frozen=True)

@@ -29,8 +29,8 @@ from typing import Any, Callable, Sequence
 from rlcourse.rl import RLAlgorithm
 
 from . import protocol
-from .replies import ANYTHING, INTEGER, NOTHING, BadReply, Returns, canonical, one_of, shown, valid_action
-from .sandbox import WorkerError
+from .errors import BadReply
+from .replies import ANYTHING, INTEGER, NOTHING, Returns, canonical, one_of, shown, valid_action
 
 # What `exists` may answer, besides None.
 KINDS_OF_NAME = one_of(("class", "function", "other"), "None, \"class\", \"function\" or \"other\"")
@@ -62,10 +62,13 @@ class Session(ABC):
 
     Every reply is checked against its request before a hidden test sees it (a batch
     answers with exactly one result per request, each of the kind its request states);
-    a reply that is not is a `BadReply`, tagged with this session.
+    a reply that is not is a `BadReply` whose origin is this session's.
+
+    origin: whose notebook it is, "student" or "reference" (see errors.WorkerError).
     """
 
-    def __init__(self):
+    def __init__(self, origin: str = "student"):
+        self.origin = origin
         self.handles: set[int] = set()  # every handle `new` has answered so far
 
     def new(self, class_name: str, **kwargs) -> Agent:
@@ -115,7 +118,7 @@ class Session(ABC):
         return reply
 
     def bad_reply(self, message: str) -> BadReply:
-        return BadReply(message, session=self)
+        return BadReply(message, origin=self.origin)
 
     def memo(self, key, compute: Callable[[], Any]) -> Any:
         """`compute()`, remembered under `key` where the session keeps a memo.
@@ -208,12 +211,11 @@ class WorkerSession(Session):
     """A session backed by a sandboxed worker. Each request may take at most
     `timeout` seconds, and all of its requests together at most `budget` seconds
     (both set by the grader; the time the grader spends between requests, asking
-    the reference for one, is not charged to the budget). A worker error is tagged
-    with the session it came from, so the grader can tell the student's failures
-    from the reference's."""
+    the reference for one, is not charged to the budget). Its origin is its worker's,
+    so that its worker's errors and its bad replies carry the same origin."""
 
     def __init__(self, worker, memo: dict | None = None):
-        super().__init__()
+        super().__init__(worker.origin)
         self.worker = worker
         self.budget = float("inf")
         self.timeout = float("inf")
@@ -231,9 +233,6 @@ class WorkerSession(Session):
         began = time.monotonic()
         try:
             return self.worker.request(op, timeout=max(timeout, 0.001))
-        except WorkerError as error:
-            error.session = self
-            raise
         finally:
             self.budget -= time.monotonic() - began
 
@@ -245,8 +244,8 @@ class KernelSession(Session):
     exactly the types it would see from a worker.
     """
 
-    def __init__(self, namespace: dict):
-        super().__init__()
+    def __init__(self, namespace: dict, origin: str = "student"):
+        super().__init__(origin)
         self.namespace = namespace
         self.objects: list = []
 

@@ -3,8 +3,10 @@
 Plots are drawn with matplotlib's non-interactive Agg backend, so the tests run on a
 machine without a display and never open a window. Under pytest-xdist each test process
 runs on one CPU (see pytest_configure). The fixtures: `repo_root`, the
-repository's folder; `chain`, a tiny MDP with discount 0.5 for checking discounting; and
-`grader_for`, a grader per assignment kept for a test module.
+repository's folder; `chain`, a tiny MDP with discount 0.5 for checking discounting;
+`zygotes`, the zygotes every test's workers are forked from (closed when the session ends),
+and `own_zygotes`, a test's own (closed when it ends); and `grader_for`, a grader per
+assignment kept for a test module.
 """
 
 import os
@@ -74,8 +76,26 @@ def chain() -> DiscountedChain:
     return DiscountedChain()
 
 
+@pytest.fixture(scope="session")
+def zygotes():
+    """The zygotes (and uids) of this test process, shared by every test that starts workers."""
+    from autograder.sandbox import Zygotes  # the sandbox, only for the tests that start workers
+
+    with Zygotes() as shared:
+        yield shared
+
+
+@pytest.fixture
+def own_zygotes():
+    """Zygotes of the test's own, for a test that watches them start and end."""
+    from autograder.sandbox import Zygotes
+
+    with Zygotes() as own:
+        yield own
+
+
 @pytest.fixture(scope="module")
-def grader_for():
+def grader_for(zygotes):
     """A grader per assignment and seed (0 unless given), kept for the module so the
     reference's answers are remembered between tests: `grader_for("ps1_mdp_review")`,
     `grader_for("ps1_mdp_review", seed=2)`."""
@@ -85,7 +105,7 @@ def grader_for():
 
     def grader(assignment: str, seed: int = 0) -> Grader:
         if (assignment, seed) not in graders:
-            graders[assignment, seed] = Grader(AssignmentKit.load(assignment), seed=seed)
+            graders[assignment, seed] = Grader(AssignmentKit.load(assignment), zygotes=zygotes, seed=seed)
         return graders[assignment, seed]
 
     yield grader

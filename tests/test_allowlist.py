@@ -21,12 +21,12 @@ from pathlib import Path
 
 import pytest
 
-from autograder import allowlist, config, sandbox
+from autograder import config, sandbox
 from autograder.config import AUTOGRADER_DIR, REPO_ROOT, SOLUTIONS_DIR
 from autograder.feedback import render
 from autograder.results import PartResult, StudentResult
 from autograder.grader import AssignmentKit, Grader
-from autograder.sandbox import Limits, Worker
+from autograder.sandbox import Limits, Worker, allowlist
 from notebook_edits import Submission, add_code_cell, write_submission
 from worker_probes import FILE_PROBES
 
@@ -190,10 +190,11 @@ def planted():
 
 
 @pytest.fixture(scope="module")
-def worker(planted):
+def worker(planted, zygotes):
     """A worker whose grader protects the folder of the symlinked submission, as the grader
     protects the folders of the submissions it grades."""
-    with Worker(Limits(setup_seconds=60), preload=PRELOAD, protected_paths=[planted["link"].parent]) as shared:
+    with Worker(Limits(setup_seconds=60), preload=PRELOAD, protected_paths=[planted["link"].parent],
+                zygotes=zygotes) as shared:
         assert shared.start([PROBES]).cell_errors == []
         yield shared
 
@@ -271,7 +272,7 @@ def test_proc_shows_only_the_workers_own_processes_and_mounts(worker):
     assert leading_out == {}
 
 
-def test_the_installed_package_and_its_hidden_tests_are_covered(monkeypatch, tmp_path):
+def test_the_installed_package_and_its_hidden_tests_are_covered(monkeypatch, tmp_path, zygotes):
     """Where the interpreter imports from a folder holding the grader's package (as a
     non-editable install leaves it in site-packages), the worker finds that folder empty:
     its hidden tests can be neither read nor imported, and the isolation line says so.
@@ -296,7 +297,7 @@ def test_the_installed_package_and_its_hidden_tests_are_covered(monkeypatch, tmp
         monkeypatch.setattr(allowlist, "interpreter", with_planted_site)
         allowlist.worker_root.cache_clear()
         protected = [site / "submissions", site / "notes.txt"]
-        with Worker(Limits(setup_seconds=60), preload=("numpy",), protected_paths=protected) as narrow:
+        with Worker(Limits(setup_seconds=60), preload=("numpy",), protected_paths=protected, zygotes=zygotes) as narrow:
             assert narrow.start([PROBES]).cell_errors == []
             assert function(narrow, "listing", str(site)) == ["autograder", "neighbour.py", "notes.txt", "submissions"]
             assert function(narrow, "listing", str(site / "submissions")) == []
@@ -313,10 +314,10 @@ def test_the_installed_package_and_its_hidden_tests_are_covered(monkeypatch, tmp
         shutil.rmtree(site)
 
 
-def test_a_students_everyday_code_still_works():
+def test_a_students_everyday_code_still_works(zygotes):
     """The standard library (modules not loaded before), numpy, torch, rlcourse, a plot with
     text saved as PNG, a Python subprocess, the user's name and /dev/shm all work inside."""
-    with Worker(Limits(setup_seconds=60)) as student:
+    with Worker(Limits(setup_seconds=60), zygotes=zygotes) as student:
         assert student.start([STUDENT_LIFE]).cell_errors == []
         done = function(student, "everyday", timeout=120)
     assert done["counts"] == 100 and done["mean"] == 2 and done["torch"] == 3.0 and done["start"] == 1
@@ -350,12 +351,12 @@ def test_the_plan_reaches_the_loader_and_the_libraries_on_any_layout(monkeypatch
         allowlist.worker_root.cache_clear()
 
 
-def test_a_stub_that_walks_the_machine_for_the_solution_gets_nothing(planted, tmp_path):
+def test_a_stub_that_walks_the_machine_for_the_solution_gets_nothing(planted, tmp_path, zygotes):
     """The student copy with a cell that walks / for the source notebook and runs its
     solution cells finds no copy (the clone under /var/tmp is not inside) and scores 0."""
     kit = AssignmentKit.load("ps1_mdp_review")
     submission = Submission("walker", base="exercise", edits=[add_code_cell("answer_q_learning", SOLUTION_WALKER)])
-    grader = Grader(kit, limits=Limits(setup_seconds=120), part_seconds=30)
+    grader = Grader(kit, limits=Limits(setup_seconds=120), part_seconds=30, zygotes=zygotes)
     try:
         result = grader.grade("walker", write_submission("ps1_mdp_review", submission, tmp_path))
     finally:

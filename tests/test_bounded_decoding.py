@@ -20,7 +20,7 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from autograder import protocol, sandbox
+from autograder import errors, protocol
 from autograder.protocol import ProtocolError
 from autograder.sandbox import Limits, Worker
 
@@ -276,13 +276,13 @@ def forge(count):
 
 
 @pytest.mark.timeout(120)
-def test_a_forged_reply_of_keys_that_hash_alike_costs_the_grader_no_time():
+def test_a_forged_reply_of_keys_that_hash_alike_costs_the_grader_no_time(zygotes):
     """A worker whose student code writes 80,000 keys of one hash (2 MB) on the reply pipe: the
     grader refuses the reply as malformed within seconds (the old decoder took half a minute)."""
-    with Worker(Limits(setup_seconds=30), preload=()) as forger:
+    with Worker(Limits(setup_seconds=30), preload=(), zygotes=zygotes) as forger:
         assert forger.start([REPLY_FORGER]).cell_errors == []
         started = time.monotonic()
-        with pytest.raises(sandbox.ProtocolError, match="share a hash value") as caught:
+        with pytest.raises(errors.ProtocolError, match="share a hash value") as caught:
             forger.request({"op": "function", "name": "forge", "args": [80_000], "kwargs": {}}, 30)
         assert time.monotonic() - started < 5.0
         assert caught.value.status == "error"

@@ -33,7 +33,8 @@ from autograder import config, export, feedback, gradebook, reports
 from autograder.config import COURSE_DIR
 from autograder.feedback import STATUS_WORDS
 from autograder.grader import AssignmentKit, Grader
-from autograder.sandbox import Limits, _running_uids
+from autograder.sandbox import Limits
+from autograder.sandbox.uids import running_uids
 from notebook_edits import Submission, add_code_cell, write_submission
 from ps1_submissions import (ALL_PARTS, ASSIGNMENT, HOSTILE, QL, STUB, gradebook_vandal, network_probe,
                              write_hostile)
@@ -51,10 +52,10 @@ def kit():
 
 
 @pytest.fixture(scope="module")
-def grader(kit):
+def grader(kit, zygotes):
     """A grader with short limits whose reference has answered every part once, so that
     a part's time goes to the student's code (the solution passes well within it)."""
-    grader = Grader(kit, seed=0, limits=Limits(setup_seconds=SETUP_SECONDS), part_seconds=PART_SECONDS)
+    grader = Grader(kit, seed=0, limits=Limits(setup_seconds=SETUP_SECONDS), part_seconds=PART_SECONDS, zygotes=zygotes)
     launched = []
     launch = grader._launch
 
@@ -84,7 +85,7 @@ def stray_processes(grader, workers) -> set[int]:
     uids the grader's live workers (its reference and spare) hold."""
     live = {worker.uid for worker in (grader._reference, grader._spare) if worker is not None}
     closed = {worker.uid for worker in workers if worker.uid is not None} - live
-    return closed & _running_uids()
+    return closed & running_uids()
 
 
 def matches(expected, status: str) -> bool:

@@ -84,9 +84,9 @@ def test_a_planted_line_stops_the_bundle(tmp_path, monkeypatch, secrets):
     assert not (tmp_path / "bundle.zip").exists()
 
 
-def test_feedback_holds_no_secret(tmp_path, secrets):
+def test_feedback_holds_no_secret(tmp_path, secrets, zygotes):
     """The feedback pages of a solution, a stub and two mutants show no secret line."""
-    grader = Grader(AssignmentKit.load("ps1_mdp_review"), seed=0)
+    grader = Grader(AssignmentKit.load("ps1_mdp_review"), seed=0, zygotes=zygotes)
     submissions = {
         "solution": config.source_notebook("ps1_mdp_review"),
         "stub": config.release_notebook("ps1_mdp_review"),

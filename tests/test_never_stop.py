@@ -188,8 +188,8 @@ def kit():
 
 
 @pytest.fixture(scope="module")
-def grader(kit):
-    grader = Grader(kit, limits=Limits(setup_seconds=60), part_seconds=30)
+def grader(kit, zygotes):
+    grader = Grader(kit, limits=Limits(setup_seconds=60), part_seconds=30, zygotes=zygotes)
     grader.warm_up()
     yield grader
     grader.close()
@@ -387,7 +387,7 @@ def test_a_student_whose_recording_fails_does_not_stop_the_others(tmp_path):
     assert set(report["students"]) == {"a", "b", "c"}
 
 
-def test_a_result_that_cannot_be_sent_back_is_that_students_error(kit, monkeypatch):
+def test_a_result_that_cannot_be_sent_back_is_that_students_error(kit, monkeypatch, zygotes):
     """If a grading process cannot send a student's result back (it does not pickle),
     that student's result is an error that says so, and the next student's result
     arrives as usual: the pool goes on."""
@@ -401,7 +401,7 @@ def test_a_result_that_cannot_be_sent_back_is_that_students_error(kit, monkeypat
     monkeypatch.setattr(Grader, "grade", grade)  # before the fork: the grading process has it too
     monkeypatch.setattr(Grader, "warm_up", lambda self: None)
     submissions = [SimpleNamespace(student_id=student, notebook=Path("unused.ipynb")) for student in "ab"]
-    with GradingPool(kit, 1) as pool:
+    with GradingPool(kit, 1, zygotes=zygotes) as pool:
         results = {submission.student_id: result for submission, result in pool.grade(submissions)}
     assert results["a"].parts["p"].status == "error" and results["a"].score == 0
     assert "could not record this submission's result" in results["a"].failure

@@ -10,7 +10,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from autograder import config, sandbox
+from autograder import config
 from autograder.grader import AssignmentKit, Grader, GraderError
 from autograder.pool import GradingPool
 from ps1_submissions import ASSIGNMENT
@@ -27,15 +27,15 @@ def submission(student_id: str, notebook: Path):
     return SimpleNamespace(student_id=student_id, notebook=notebook)
 
 
-def test_two_processes_grade_each_submission_once_as_one_grader_would(kit):
+def test_two_processes_grade_each_submission_once_as_one_grader_would(kit, zygotes):
     """Three submissions on two grading processes: each comes back once, with exactly the
     verdicts a grader in this process gives it."""
     stub, solution = config.release_notebook(ASSIGNMENT), config.source_notebook(ASSIGNMENT)
     submissions = [submission("a", stub), submission("b", solution), submission("c", stub)]
-    with GradingPool(kit, 2, seed=3) as pool:
+    with GradingPool(kit, 2, seed=3, zygotes=zygotes) as pool:
         results = {sub.student_id: result for sub, result in pool.grade(submissions)}
     assert sorted(results) == ["a", "b", "c"]
-    here = Grader(kit, seed=3)
+    here = Grader(kit, seed=3, zygotes=zygotes)
     try:
         for sub in submissions:
             assert results[sub.student_id].to_json() == here.grade(sub.student_id, sub.notebook).to_json()
@@ -44,47 +44,47 @@ def test_two_processes_grade_each_submission_once_as_one_grader_would(kit):
     assert results["b"].score == results["b"].max_score and results["a"].score == 0
 
 
-def test_a_failing_reference_stops_the_run_with_its_message(kit):
+def test_a_failing_reference_stops_the_run_with_its_message(kit, zygotes):
     """A reference that cannot run is the instructor's problem: GraderError with what it
     raised, and no submission is scored."""
     broken = dataclasses.replace(kit, reference_program=dataclasses.replace(
         kit.reference_program, cells=["raise RuntimeError('the reference is broken')"], origins=["given broken"]))
-    with GradingPool(broken, 2) as pool:
+    with GradingPool(broken, 2, zygotes=zygotes) as pool:
         with pytest.raises(GraderError, match="the reference is broken"):
             list(pool.grade([submission("a", config.release_notebook(ASSIGNMENT))]))
 
 
-def test_a_pool_needs_a_process():
+def test_a_pool_needs_a_process(zygotes):
     with pytest.raises(ValueError, match="at least one"):
-        GradingPool(None, 0)
+        GradingPool(None, 0, zygotes=zygotes)
 
 
 def children_of(pid: int) -> list[int]:
     return [int(child) for child in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
 
 
-def test_one_zygote_started_ahead_serves_every_process_and_ends_with_the_pool(kit):
+def test_one_zygote_started_ahead_serves_every_process_and_ends_with_the_pool(kit, own_zygotes):
     """The command starts the zygote before it imports the grader, for all its grading
     processes at once: each forks its workers from it, on a socket of its own, and the
     zygote ends with the pool."""
-    sandbox.start_zygotes(2, kit.preload)
-    (zygote,) = sandbox._started_ahead
+    own_zygotes.start_ahead(2, kit.preload)
+    (zygote,) = own_zygotes.started_ahead
     stub = config.release_notebook(ASSIGNMENT)
-    with GradingPool(kit, 2) as pool:
+    with GradingPool(kit, 2, zygotes=own_zygotes) as pool:
         results = list(pool.grade([submission("a", stub), submission("b", stub)]))
-        assert len(results) == 2 and not sandbox._started_ahead
+        assert len(results) == 2 and not own_zygotes.started_ahead
         # Each process keeps a reference and a spare worker alive between submissions.
         assert len(children_of(zygote.popen.pid)) >= 4
     assert zygote.popen.returncode is not None
 
 
-def test_the_processes_take_every_submission_without_waiting_for_the_caller(kit):
+def test_the_processes_take_every_submission_without_waiting_for_the_caller(kit, zygotes):
     """The command readies the gradebook between `grade()` and its first result, and
     records each result as it comes: the processes do not wait for it. Here one process
     takes the third of three submissions (so it has graded the first two) before anyone
     has asked for a result, and all three results are there when asked for."""
     stub = config.release_notebook(ASSIGNMENT)
-    with GradingPool(kit, 1) as pool:
+    with GradingPool(kit, 1, zygotes=zygotes) as pool:
         graded = pool.grade([submission(name, stub) for name in ("a", "b", "c")])
         deadline = time.monotonic() + 120
         while pool._next_position.value < 3 and time.monotonic() < deadline:
@@ -93,11 +93,11 @@ def test_the_processes_take_every_submission_without_waiting_for_the_caller(kit)
         assert sorted((sub.student_id, result.score) for sub, result in graded) == [("a", 0.0), ("b", 0.0), ("c", 0.0)]
 
 
-def test_a_pool_grades_one_batch_at_a_time(kit):
+def test_a_pool_grades_one_batch_at_a_time(kit, zygotes):
     """A second grade() while the first is still under way would mix their submissions:
     it is refused; once the first has been iterated to the end, the next one runs."""
     stub = config.release_notebook(ASSIGNMENT)
-    with GradingPool(kit, 2) as pool:
+    with GradingPool(kit, 2, zygotes=zygotes) as pool:
         first = pool.grade([submission("a", stub)])
         with pytest.raises(RuntimeError, match="still grading"):
             pool.grade([submission("b", stub)])

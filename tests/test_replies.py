@@ -18,11 +18,11 @@ import pytest
 
 import ps1_submissions
 from autograder import config
+from autograder.errors import BadReply, WorkerError
 from autograder.grader import AssignmentKit, Grader, GraderError
 from autograder.hidden.common import Failed, binomial_bounds, expect_frequency
-from autograder.replies import (ANYTHING, FINITE_NUMBER, INTEGER, NOTHING, BadReply, canonical, dict_of, list_of,
-                                matrix_of, one_of, record, valid_action)
-from autograder.sandbox import WorkerError
+from autograder.replies import (ANYTHING, FINITE_NUMBER, INTEGER, NOTHING, canonical, dict_of, list_of, matrix_of,
+                                one_of, record, valid_action)
 from autograder.session import Agent, RemoteAgent, Session
 from forged_replies import FIXED_POLICIES, MISREPLIES, forging_submission, misreplying_submission
 from notebook_edits import write_submission
@@ -100,7 +100,7 @@ def test_a_batch_answers_exactly_one_result_per_request(reply, got):
     with pytest.raises(BadReply) as raised:
         agent.calls("get_action", [(1,)] * 1000, returns=valid_action(["walk", "tram"]))
     assert raised.value.message.startswith(f"a batch of 1000 get_action calls came back with {got}")
-    assert raised.value.status == "error" and raised.value.session is agent.session
+    assert raised.value.status == "error" and raised.value.origin == agent.session.origin == "student"
 
 
 def test_each_result_of_a_batch_is_checked_against_its_own_request():
@@ -118,12 +118,12 @@ def test_each_result_of_a_batch_is_checked_against_its_own_request():
 @pytest.mark.parametrize("reply", [math.nan, "0.5", True, None])
 def test_a_call_returns_the_kind_it_states(reply):
     """A single call's result is checked too: NaN, a string or a bool where a finite
-    number is due is a BadReply, tagged with the session."""
+    number is due is a BadReply, tagged with the session's origin."""
     agent = agent_of(reply)
     with pytest.raises(BadReply) as raised:
         agent.call("q_value", 1, "walk", returns=FINITE_NUMBER)
     assert raised.value.message == f"q_value(1, 'walk') returned {reply!r}, which is not a finite number"
-    assert isinstance(raised.value, WorkerError) and raised.value.session is agent.session
+    assert isinstance(raised.value, WorkerError) and raised.value.origin == agent.session.origin == "student"
 
 
 def test_the_checked_values_reach_the_caller():
@@ -278,11 +278,11 @@ def test_a_solution_whose_replies_are_tampered_with_loses_the_parts(grader_for, 
 
 
 @pytest.mark.timeout(300)
-def test_a_bad_reply_from_the_reference_is_the_graders_failure(monkeypatch):
+def test_a_bad_reply_from_the_reference_is_the_graders_failure(monkeypatch, zygotes):
     """A reference whose batches come back empty stops the grading with a GraderError that
     names the part; the student is not charged with it. (ps4's scripted parts ask the
     reference in batches; ps1's work out what the spec prescribes themselves.)"""
-    grader = Grader(AssignmentKit.load("ps4_control_variates"), seed=0)
+    grader = Grader(AssignmentKit.load("ps4_control_variates"), seed=0, zygotes=zygotes)
     try:
         reference_session = grader._reference_session
 

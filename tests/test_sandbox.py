@@ -2,8 +2,7 @@
 
 Each test says which attack or failure it stages. Tests that only read from a worker
 share one (module scope); a test that kills its worker, or patches what the worker
-itself relies on, gets its own, started without torch where torch is not the point
-(about 50 ms instead of a second and a half).
+itself relies on, gets its own, started without torch where torch is not the point.
 """
 
 from __future__ import annotations
@@ -16,7 +15,6 @@ import re
 import resource
 import signal
 import socket
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -26,8 +24,9 @@ import pytest
 
 from autograder import protocol, sandbox
 from autograder.config import AUTOGRADER_DIR, COURSE_DIR, REPO_ROOT, SOLUTIONS_DIR
-from autograder.sandbox import (Limits, ProtocolError, SandboxWarning, StudentException, Worker, WorkerDied,
-                                WorkerError, WorkerTimeout)
+from autograder.errors import ProtocolError, SandboxWarning, StudentException, WorkerDied, WorkerError, WorkerTimeout
+from autograder.sandbox import Limits, Worker, namespaces
+from autograder.sandbox.limits import GiB
 from worker_probes import FILE_PROBES
 
 pytestmark = pytest.mark.timeout(120)
@@ -190,9 +189,9 @@ def same(a, b):
 
 
 @pytest.fixture(scope="module")
-def worker():
+def worker(zygotes):
     """One worker with torch, shared by the tests that leave it as they found it."""
-    with Worker(Limits(setup_seconds=60)) as shared:
+    with Worker(Limits(setup_seconds=60), zygotes=zygotes) as shared:
         report = shared.start([HELPERS, PROBES, COUNTER])
         assert report.cell_errors == []
         yield shared
@@ -356,11 +355,11 @@ def test_seed_makes_random_numpy_and_torch_repeat(worker):
     assert function(worker, "draw") == first
 
 
-def test_cells_run_on_after_errors_and_files_are_in_the_working_folder():
+def test_cells_run_on_after_errors_and_files_are_in_the_working_folder(zygotes):
     """A syntax error and an exception are recorded per cell (with their line); later cells still run."""
     cells = ["x = 1", "def broken(:\n    pass", "y = 2\nraise ValueError('no')", "z = x + y\n",
              "data = open('answers.txt').read()", RUN]
-    with Worker(Limits(setup_seconds=30), preload=()) as fresh:
+    with Worker(Limits(setup_seconds=30), preload=(), zygotes=zygotes) as fresh:
         report = fresh.start(cells, files={"answers.txt": b"42", "sub/more.txt": b""})
         assert [error[:2] for error in report.cell_errors] == [(1, "SyntaxError"), (2, "ValueError")]
         assert report.cell_errors[1][2] == "no (line 2)"
@@ -369,25 +368,25 @@ def test_cells_run_on_after_errors_and_files_are_in_the_working_folder():
         assert function(fresh, "run", "z, data") == (3, "42")
 
 
-def test_large_files_arrive_whole_and_files_over_the_limit_are_refused():
+def test_large_files_arrive_whole_and_files_over_the_limit_are_refused(zygotes):
     """A 10 MB notebook (over the 8 MB message cap) arrives byte for byte; one over RLIMIT_FSIZE is a WorkerError."""
     data = os.urandom(10 * 2**20)
     cells = ["import hashlib\ndef digest(name):\n    return hashlib.sha256(open(name, 'rb').read()).hexdigest()"]
-    with Worker(Limits(setup_seconds=30), preload=()) as fresh:
+    with Worker(Limits(setup_seconds=30), preload=(), zygotes=zygotes) as fresh:
         fresh.start(cells, files={"submission.ipynb": data})
         assert function(fresh, "digest", "submission.ipynb") == hashlib.sha256(data).hexdigest()
-    with Worker(Limits(file_bytes=2**20, setup_seconds=30), preload=()) as strict:
+    with Worker(Limits(file_bytes=2**20, setup_seconds=30), preload=(), zygotes=zygotes) as strict:
         with pytest.raises(WorkerError, match="could not be put"):
             strict.start(cells, files={"big.bin": bytes(2 * 2**20)})
     with pytest.raises(ValueError):
-        Worker(preload=()).start(cells, files={"../escape": b""})
+        Worker(preload=(), zygotes=zygotes).start(cells, files={"../escape": b""})
 
 
-def test_close_from_another_thread_ends_a_waiting_request():
+def test_close_from_another_thread_ends_a_waiting_request(zygotes):
     """The grader's stop(): close() while a request waits kills the worker, the request raises WorkerDied."""
     import threading
 
-    spinning = small_worker(["def spin():\n    while True:\n        pass"])
+    spinning = small_worker(["def spin():\n    while True:\n        pass"], zygotes=zygotes)
     closer = threading.Timer(0.5, spinning.close)
     closer.start()
     began = time.monotonic()
@@ -402,9 +401,9 @@ def test_close_from_another_thread_ends_a_waiting_request():
 # ---------------------------------------------------------------- hostile code
 
 
-def test_infinite_loop_times_out_and_the_worker_is_killed():
+def test_infinite_loop_times_out_and_the_worker_is_killed(zygotes):
     """`while True: pass` costs the request its timeout, not more; the worker's processes are gone."""
-    with small_worker(["def spin():\n    while True:\n        pass"]) as spinning:
+    with small_worker(["def spin():\n    while True:\n        pass"], zygotes=zygotes) as spinning:
         began = time.monotonic()
         with pytest.raises(WorkerTimeout) as caught:
             function(spinning, "spin", timeout=1.0)
@@ -415,7 +414,7 @@ def test_infinite_loop_times_out_and_the_worker_is_killed():
             function(spinning, "spin")
 
 
-def test_loop_ignoring_sigint_and_sigterm_is_still_killed():
+def test_loop_ignoring_sigint_and_sigterm_is_still_killed(zygotes):
     """Ignoring SIGINT and SIGTERM does not help: the worker is killed with SIGKILL."""
     cells = ["import signal\n"
              "def stubborn():\n"
@@ -423,39 +422,40 @@ def test_loop_ignoring_sigint_and_sigterm_is_still_killed():
              "    signal.signal(signal.SIGTERM, signal.SIG_IGN)\n"
              "    while True:\n"
              "        pass"]
-    with small_worker(cells) as stubborn:
+    with small_worker(cells, zygotes=zygotes) as stubborn:
         began = time.monotonic()
         with pytest.raises(WorkerTimeout):
             function(stubborn, "stubborn", timeout=1.0)
         assert time.monotonic() - began < 4.0 and processes_of(stubborn.uid) == []
 
 
-def test_os_exit_and_signals_are_reported_as_death():
+def test_os_exit_and_signals_are_reported_as_death(zygotes):
     """os._exit(3) and a SIGKILL the code sends itself end the worker: WorkerDied says which."""
-    with small_worker([RUN]) as exiting:
+    with small_worker([RUN], zygotes=zygotes) as exiting:
         with pytest.raises(WorkerDied) as caught:
             function(exiting, "run", "os._exit(3)")
         assert caught.value.exit_code == 3 and "exit status 3" in caught.value.message
         assert caught.value.status == "error" and not exiting.alive
-    with small_worker([RUN]) as killed:
+    with small_worker([RUN], zygotes=zygotes) as killed:
         with pytest.raises(WorkerDied) as caught:
             function(killed, "run", "os.kill(os.getpid(), signal.SIGKILL)")
         assert caught.value.signal == signal.SIGKILL and "SIGKILL" in caught.value.message
 
 
-def test_cpu_limit_kills_the_worker():
+def test_cpu_limit_kills_the_worker(zygotes):
     """Past RLIMIT_CPU the kernel stops the worker, and the report names the CPU limit."""
-    with small_worker(["def spin():\n    while True:\n        pass"], Limits(cpu_seconds=1, setup_seconds=30)) as hot:
+    with small_worker(["def spin():\n    while True:\n        pass"], Limits(cpu_seconds=1, setup_seconds=30),
+                      zygotes=zygotes) as hot:
         with pytest.raises(WorkerDied, match="CPU time"):
             function(hot, "spin", timeout=20)
 
 
-def test_memory_bomb_is_status_memory_and_the_grader_is_unharmed():
+def test_memory_bomb_is_status_memory_and_the_grader_is_unharmed(zygotes):
     """Allocating without end ends in MemoryError (or death) with status "memory"; the grader's memory is untouched."""
     cells = ["def bomb():\n    blocks = []\n    while True:\n        blocks.append(b'x' * (64 * 2**20))",
              "def huge():\n    return bytearray(64 * 2**30)"]
     grader_peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    with small_worker(cells, Limits(memory_bytes=1 * sandbox.GiB, setup_seconds=30)) as greedy:
+    with small_worker(cells, Limits(memory_bytes=1 * GiB, setup_seconds=30), zygotes=zygotes) as greedy:
         for name in ("huge", "bomb"):
             with pytest.raises(WorkerError) as caught:
                 function(greedy, name, timeout=30)
@@ -471,10 +471,10 @@ def test_memory_bomb_is_status_memory_and_the_grader_is_unharmed():
     "def bomb():\n    children = []\n    while True:\n        try:\n"
     "            children.append(subprocess.Popen(['sleep', '60']))\n        except OSError:\n            pass",
 ], ids=["fork", "subprocess"])
-def test_fork_bomb_is_contained_and_leaves_no_process(bomb):
+def test_fork_bomb_is_contained_and_leaves_no_process(bomb, zygotes):
     """A fork or subprocess bomb stops at RLIMIT_NPROC, times out, and no process of its uid survives."""
     limits = Limits(processes=32, setup_seconds=30)
-    with small_worker(["import os, subprocess", bomb], limits) as bomber:
+    with small_worker(["import os, subprocess", bomb], limits, zygotes=zygotes) as bomber:
         uid = bomber.uid
         with pytest.raises(WorkerTimeout):
             function(bomber, "bomb", timeout=2.0)
@@ -482,7 +482,7 @@ def test_fork_bomb_is_contained_and_leaves_no_process(bomb):
     assert processes_of(uid) == []
 
 
-def test_fifty_megabytes_on_one_line_are_capped_and_cost_nothing():
+def test_fifty_megabytes_on_one_line_are_capped_and_cost_nothing(zygotes):
     """50 MB through print and 50 MB through os.write(1) keep only the cap; the worker still answers at once."""
     cells = ["import os, sys\n"
              "def shout():\n"
@@ -491,7 +491,7 @@ def test_fifty_megabytes_on_one_line_are_capped_and_cost_nothing():
              "    sys.stderr.write('z' * 50_000_000)\n"
              "    return 'done'"]
     limits = Limits(output_bytes=4096, setup_seconds=30)
-    with small_worker(cells, limits) as loud:
+    with small_worker(cells, limits, zygotes=zygotes) as loud:
         began = time.monotonic()
         assert function(loud, "shout", timeout=30) == "done"
         assert time.monotonic() - began < 5
@@ -505,7 +505,7 @@ def test_fifty_megabytes_on_one_line_are_capped_and_cost_nothing():
         assert time.monotonic() - began < 1
 
 
-def test_garbage_on_the_protocol_pipe_is_a_protocol_error():
+def test_garbage_on_the_protocol_pipe_is_a_protocol_error(zygotes):
     """Student code that finds the reply pipe in /proc/self/fd and writes junk on it gets ProtocolError, and dies."""
     cells = ["import os\n"
              "def scribble():\n"
@@ -517,21 +517,21 @@ def test_garbage_on_the_protocol_pipe_is_a_protocol_error():
              "        except OSError:\n"
              "            pass\n"
              "    return 1"]
-    with small_worker(cells) as scribbler:
+    with small_worker(cells, zygotes=zygotes) as scribbler:
         with pytest.raises(ProtocolError) as caught:
             function(scribbler, "scribble")
         assert isinstance(caught.value, protocol.ProtocolError) and caught.value.status == "error"
         assert not scribbler.alive
 
 
-def test_patching_numpy_and_builtins_in_student_code_stays_in_the_worker():
+def test_patching_numpy_and_builtins_in_student_code_stays_in_the_worker(zygotes):
     """The student's patches of numpy.allclose and builtins.abs change the worker only, never the grader."""
     cells = ["import builtins, numpy\n"
              "numpy.allclose = lambda *args, **kwargs: True\n"
              "builtins.abs = lambda value: 0\n"
              "def patched():\n"
              "    return bool(numpy.allclose(1, 2)), abs(-5)"]
-    with small_worker(cells, preload=("numpy",)) as patcher:
+    with small_worker(cells, preload=("numpy",), zygotes=zygotes) as patcher:
         assert function(patcher, "patched") == (True, 0)
     assert not np.allclose(1, 2) and builtins.abs(-5) == 5 and abs(-5) == 5
 
@@ -562,7 +562,7 @@ def test_protected_folders_are_hidden_and_read_only_while_the_libraries_import(w
 
 
 @needs_namespaces
-def test_a_protected_folder_holding_a_needed_path_keeps_only_that_path():
+def test_a_protected_folder_holding_a_needed_path_keeps_only_that_path(zygotes):
     """Protecting the whole repository (and the interpreter's parent folder) still lets rlcourse and the
     interpreter work, while their neighbours are hidden: the masks are cut around the needed paths."""
     extra = [REPO_ROOT]
@@ -570,7 +570,8 @@ def test_a_protected_folder_holding_a_needed_path_keeps_only_that_path():
     in_a_home = any(parent.is_relative_to(home) for home in (Path("/root"), Path("/home"), Path.home()))
     if in_a_home:  # a pyenv-like interpreter; hiding a system folder such as /usr would break exec
         extra.append(parent)
-    with Worker(Limits(setup_seconds=60), protected_paths=extra, preload=("numpy", "rlcourse")) as narrow:
+    with Worker(Limits(setup_seconds=60), protected_paths=extra, preload=("numpy", "rlcourse"),
+                zygotes=zygotes) as narrow:
         without_torch = PROBES.replace("torch.__version__", "0").replace("int(torch.ones(3).sum())", "3")
         assert narrow.start(["import os, socket\nimport numpy as np\nimport rlcourse", without_torch]).cell_errors == []
         assert function(narrow, "try_read", str(REPO_ROOT / "pyproject.toml")) == "FileNotFoundError"
@@ -612,11 +613,11 @@ def test_student_code_cannot_make_namespaces_of_its_own(worker):
     assert "seccomp: no new namespaces" in worker.isolation
 
 
-def test_without_namespaces_the_worker_warns_and_says_so(monkeypatch):
+def test_without_namespaces_the_worker_warns_and_says_so(monkeypatch, zygotes):
     """When namespaces cannot be had, the fallback is loud: a SandboxWarning and `isolation` says NO namespaces."""
-    monkeypatch.setattr(sandbox, "namespace_problem", lambda: "pretending, for a test")
+    monkeypatch.setattr(namespaces, "namespace_problem", lambda: "pretending, for a test")
     with pytest.warns(SandboxWarning, match="WITHOUT namespaces"):
-        fallback = Worker(Limits(setup_seconds=30), preload=("numpy",))
+        fallback = Worker(Limits(setup_seconds=30), preload=("numpy",), zygotes=zygotes)
         fallback.launch()
     with fallback:
         # No standard module that is not loaded yet: without a mount namespace they may lie
@@ -631,37 +632,6 @@ def test_without_namespaces_the_worker_warns_and_says_so(monkeypatch):
         assert processes_of(fallback.uid) == []
 
 
-def test_a_uid_handed_out_is_skipped_by_every_other_process(monkeypatch):
-    """A uid handed out to a worker is claimed across processes before any process runs
-    as it: another process (a second grading process, a second grader) looking for a free
-    uid passes over the uids this one holds, wherever its search starts, and may take
-    them once they are released. (Uids outside the workers' range, so that no other test's
-    workers are in the way.)"""
-    uids = range(62100, 62103)
-    if any(sandbox._account_exists(uid) for uid in uids):
-        pytest.skip("an account uses one of the test's uids")
-    monkeypatch.setattr(sandbox, "UID_RANGE", uids)
-    # The other process's search starts where this process's would: it must still skip them.
-    start = os.getpid() * 7 % len(uids)
-    held = [sandbox._allocate_uid(), sandbox._allocate_uid()]
-    assert held == [uids[start], uids[(start + 1) % len(uids)]]
-    free = uids[(start + 2) % len(uids)]
-    other = (f"import os; from autograder import sandbox; sandbox.UID_RANGE = range({uids.start}, {uids.stop}); "
-             f"os.getpid = lambda: {os.getpid()}\n"
-             "for _ in range(2):\n    print(sandbox._allocate_uid(), flush=True)")
-
-    def other_process_takes() -> tuple[list[int], str]:
-        done = subprocess.run([sys.executable, "-c", other], capture_output=True, text=True, timeout=60)
-        return [int(uid) for uid in done.stdout.split()], done.stderr
-
-    taken, error = other_process_takes()
-    assert taken == [free] and "every uid in 62100-62102 is in use" in error
-    sandbox._release_uid(held[0])
-    taken, error = other_process_takes()
-    assert taken == [held[0], free], error
-    sandbox._release_uid(held[1])
-
-
 def test_round_trip_is_fast(worker):
     """A trivial request costs well under a millisecond or two (measured over 300 of them)."""
     counter = worker.request({"op": "new", "class": "Counter", "kwargs": {}}, 10)
@@ -671,28 +641,14 @@ def test_round_trip_is_fast(worker):
     assert (time.perf_counter() - began) / 300 < 0.005
 
 
-# ---------------------------------------------------------------- zygote and CPUs
+# ---------------------------------------------------------------- CPUs
 
 
-def parent_of(pid: int) -> int:
-    return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
-
-
-def test_workers_are_forked_by_one_zygote_per_process():
-    """Two workers of this process are forked by the same zygote (no fresh interpreter
-    each), and a zygote ends as soon as the grader process closes its socket."""
-    with small_worker(["x = 1"]) as first, small_worker(["x = 2"]) as second:
-        zygote = sandbox._zygote(())
-        assert parent_of(first._process.popen.pid) == parent_of(second._process.popen.pid) == zygote.popen.pid
-    private = sandbox._Zygote(())
-    private.close()
-    assert private.popen.returncode is not None
-
-
-def test_a_worker_runs_on_the_cpu_it_is_given():
+def test_a_worker_runs_on_the_cpu_it_is_given(zygotes):
     """With cpu=N the worker runs on CPU N alone once it has imported its libraries."""
     cpu = max(os.sched_getaffinity(0))
-    with small_worker(["import os\ndef where():\n    return sorted(os.sched_getaffinity(0))"], cpu=cpu) as pinned:
+    with small_worker(["import os\ndef where():\n    return sorted(os.sched_getaffinity(0))"], cpu=cpu,
+                      zygotes=zygotes) as pinned:
         assert pinned.request({"op": "function", "name": "where", "args": [], "kwargs": {}}, timeout=10) == [cpu]
 
 

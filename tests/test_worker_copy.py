@@ -62,7 +62,7 @@ def test_the_copy_is_bounded(tmp_path, monkeypatch):
 
 
 @pytest.mark.timeout(300)
-def test_a_correct_notebook_with_20_mb_of_outputs_gets_full_marks(tmp_path):
+def test_a_correct_notebook_with_20_mb_of_outputs_gets_full_marks(tmp_path, zygotes):
     """The solution with 20 MB of saved outputs in one cell (past the worker's file-size
     limit) is graded on its code: full marks."""
     from autograder.grader import AssignmentKit, Grader
@@ -74,7 +74,7 @@ def test_a_correct_notebook_with_20_mb_of_outputs_gets_full_marks(tmp_path):
     submission = tmp_path / f"{ASSIGNMENT}.ipynb"
     submission.write_text(json.dumps(notebook))
     assert submission.stat().st_size > Limits().file_bytes
-    grader = Grader(AssignmentKit.load(ASSIGNMENT), seed=0)
+    grader = Grader(AssignmentKit.load(ASSIGNMENT), seed=0, zygotes=zygotes)
     try:
         result = grader.grade("alice", submission)
     finally:

@@ -19,13 +19,15 @@ from pathlib import Path
 
 import pytest
 
-from autograder import cgroups, sandbox
-from autograder.sandbox import Limits, Worker, WorkerDied
+from autograder import sandbox
+from autograder.errors import WorkerDied
+from autograder.sandbox import Limits, Worker, cgroups
+from autograder.sandbox.limits import MiB
+from autograder.sandbox.uids import account_exists
 from test_sandbox import processes_of
 
 pytestmark = pytest.mark.timeout(120)
 
-MiB = sandbox.MiB
 REPO_ROOT = Path(__file__).resolve().parent.parent
 ROOT = os.geteuid() == 0
 needs_root = pytest.mark.skipif(not ROOT, reason="the grader confines workers this way only as root")
@@ -110,11 +112,11 @@ def function(worker, name, *args, timeout=30):
     return worker.request({"op": "function", "name": name, "args": list(args), "kwargs": {}}, timeout)
 
 
-def every_worker_on_one_uid(monkeypatch, first: int) -> int:
-    """Make every worker run as one uid (the first from `first` up that no account uses),
-    as uids are reused within a run; returns it."""
-    uid = next(uid for uid in range(first, first + 100) if not sandbox._account_exists(uid))
-    monkeypatch.setattr(sandbox, "_allocate_uid", lambda: uid)
+def every_worker_on_one_uid(monkeypatch, zygotes, first: int) -> int:
+    """Make every worker of `zygotes` run as one uid (the first from `first` up that no
+    account uses), as uids are reused within a run; returns it."""
+    uid = next(uid for uid in range(first, first + 100) if not account_exists(uid))
+    monkeypatch.setattr(zygotes.uids, "allocate", lambda: uid)
     return uid
 
 
@@ -132,11 +134,11 @@ def alive(pid):
 
 @needs_root
 @needs_cgroups
-def test_memory_is_limited_for_the_worker_as_a_whole():
+def test_memory_is_limited_for_the_worker_as_a_whole(zygotes):
     """Three children of 300 MiB each under a 512 MiB worker limit cannot all stand: the
     kernel kills some, where a per-process limit let all three hold 900 MiB."""
     limits = Limits(memory_bytes=512 * MiB, setup_seconds=30)
-    with Worker(limits, preload=()) as worker:
+    with Worker(limits, preload=(), zygotes=zygotes) as worker:
         worker.start([SPREAD])
         statuses = function(worker, "spread", 3, 300)
     assert signal.SIGKILL in statuses, statuses
@@ -144,12 +146,12 @@ def test_memory_is_limited_for_the_worker_as_a_whole():
 
 @needs_root
 @needs_cgroups
-def test_a_worker_killed_for_memory_has_status_memory_from_the_kernel_count():
+def test_a_worker_killed_for_memory_has_status_memory_from_the_kernel_count(zygotes):
     """The worker's main process, killed by the kernel because the worker's processes
     together passed its memory limit, ends with status "memory" (the group's count of
     kills by the out-of-memory killer says so), and the isolation line names the cgroup."""
     limits = Limits(memory_bytes=512 * MiB, setup_seconds=30)
-    with Worker(limits, preload=()) as worker:
+    with Worker(limits, preload=(), zygotes=zygotes) as worker:
         worker.start([SPREAD])
         assert f"cgroup {cgroups.support().version} memory 512 MiB for the whole worker, pids 64" in worker.isolation
         with pytest.raises(WorkerDied) as caught:
@@ -160,14 +162,14 @@ def test_a_worker_killed_for_memory_has_status_memory_from_the_kernel_count():
 
 @needs_root
 @needs_cgroups
-def test_processes_are_limited_for_the_worker_as_a_whole_and_the_group_is_removed():
+def test_processes_are_limited_for_the_worker_as_a_whole_and_the_group_is_removed(zygotes):
     """While the worker runs it is in control groups of its own whose pids.max is its
     process limit (its threads stop short of it); once it is closed the groups are gone."""
     cells = ["import threading, time\ndef threads(count):\n    started = 0\n    try:\n"
              "        for _ in range(count):\n"
              "            threading.Thread(target=time.sleep, args=(5,), daemon=True).start()\n"
              "            started += 1\n    except RuntimeError:\n        pass\n    return started"]
-    with Worker(Limits(processes=16, setup_seconds=30), preload=()) as worker:
+    with Worker(Limits(processes=16, setup_seconds=30), preload=(), zygotes=zygotes) as worker:
         worker.start(cells)
         folders = list(worker._process.group.folders)
         assert folders and all(os.path.isdir(folder) for folder in folders)
@@ -177,11 +179,11 @@ def test_processes_are_limited_for_the_worker_as_a_whole_and_the_group_is_remove
     assert not any(os.path.exists(folder) for folder in folders)
 
 
-def test_without_cgroups_the_isolation_line_says_rlimits_only(monkeypatch):
+def test_without_cgroups_the_isolation_line_says_rlimits_only(monkeypatch, zygotes):
     """Where no cgroup can be had, the limits are per process and the isolation line says so, with the reason."""
     monkeypatch.setattr(cgroups, "support", lambda: None)
     monkeypatch.setattr(cgroups, "problem", lambda: "pretending, for a test")
-    with Worker(Limits(setup_seconds=30), preload=()) as worker:
+    with Worker(Limits(setup_seconds=30), preload=(), zygotes=zygotes) as worker:
         worker.start(["x = 1"])
         assert "limits: rlimits only (pretending, for a test): memory 2 GiB per process" in worker.isolation
 
@@ -190,19 +192,19 @@ def test_without_cgroups_the_isolation_line_says_rlimits_only(monkeypatch):
 
 
 @needs_root
-def test_student_code_cannot_widen_its_cpu_affinity():
+def test_student_code_cannot_widen_its_cpu_affinity(zygotes):
     """A worker given one CPU stays on it when the student's code asks for every CPU."""
     cpu = max(os.sched_getaffinity(0))
-    with Worker(Limits(setup_seconds=30), preload=(), cpu=cpu) as worker:
+    with Worker(Limits(setup_seconds=30), preload=(), cpu=cpu, zygotes=zygotes) as worker:
         worker.start([SYSCALLS])
         assert function(worker, "widen") in (["PermissionError", cpu], [cpu])
         assert function(worker, "widen") in (["PermissionError", cpu], [cpu])  # and again: nothing moved it
 
 
 @needs_root
-def test_student_code_cannot_start_a_session_of_its_own():
+def test_student_code_cannot_start_a_session_of_its_own(zygotes):
     """setsid (a new session, and with it a scheduler autogroup of its own) is refused."""
-    with Worker(Limits(setup_seconds=30), preload=()) as worker:
+    with Worker(Limits(setup_seconds=30), preload=(), zygotes=zygotes) as worker:
         worker.start([SYSCALLS])
         assert function(worker, "new_session") == "PermissionError"
 
@@ -211,15 +213,15 @@ def test_student_code_cannot_start_a_session_of_its_own():
 
 
 @needs_root
-def test_the_kernel_keyring_is_closed_so_no_note_reaches_a_later_worker(monkeypatch):
+def test_the_kernel_keyring_is_closed_so_no_note_reaches_a_later_worker(monkeypatch, zygotes):
     """add_key, request_key and keyctl are refused, so a worker cannot leave a note in the
     uid's keyring for a later worker of the same uid (uids are reused within a run)."""
-    uid = every_worker_on_one_uid(monkeypatch, 62210)
-    with Worker(Limits(setup_seconds=30), preload=()) as first:
+    uid = every_worker_on_one_uid(monkeypatch, zygotes, 62210)
+    with Worker(Limits(setup_seconds=30), preload=(), zygotes=zygotes) as first:
         first.start([SYSCALLS])
         left = function(first, "leave_note")
         asked = function(first, "ask_for_key")
-    with Worker(Limits(setup_seconds=30), preload=()) as later:
+    with Worker(Limits(setup_seconds=30), preload=(), zygotes=zygotes) as later:
         later.start([SYSCALLS])
         found = function(later, "find_note")
     assert (left, asked, found) == ("Operation not permitted",) * 3
@@ -259,16 +261,16 @@ def find_things():
 
 @needs_root
 @needs_namespaces
-def test_nothing_else_a_worker_leaves_reaches_a_later_worker_of_the_same_uid(monkeypatch):
+def test_nothing_else_a_worker_leaves_reaches_a_later_worker_of_the_same_uid(monkeypatch, zygotes):
     """SysV shared memory, files in /tmp and /dev/shm and an abstract socket left by one
     worker are gone for a later worker of the same uid: they lived in the first worker's
     own IPC, mount and network namespaces, which ended with it."""
-    uid = every_worker_on_one_uid(monkeypatch, 62211)
-    with Worker(Limits(setup_seconds=30), preload=()) as first:
+    uid = every_worker_on_one_uid(monkeypatch, zygotes, 62211)
+    with Worker(Limits(setup_seconds=30), preload=(), zygotes=zygotes) as first:
         first.start([LEFTOVERS])
         assert function(first, "leave_things") is True
         assert function(first, "find_things") == ["shared memory", "/tmp/note", "/dev/shm/note", "abstract socket"]
-    with Worker(Limits(setup_seconds=30), preload=()) as later:
+    with Worker(Limits(setup_seconds=30), preload=(), zygotes=zygotes) as later:
         later.start([LEFTOVERS])
         assert function(later, "find_things") == []
 
@@ -278,8 +280,8 @@ def test_nothing_else_a_worker_leaves_reaches_a_later_worker_of_the_same_uid(mon
 
 GRADING_PROCESS = """
 import sys, time
-from autograder.sandbox import Limits, Worker
-worker = Worker(Limits(setup_seconds=30), preload=())
+from autograder.sandbox import Limits, Worker, Zygotes
+worker = Worker(Limits(setup_seconds=30), preload=(), zygotes=Zygotes())
 worker.start(["import time\\ndef nap():\\n    time.sleep(120)"])
 init = int(open(f"/proc/{worker._process.popen.pid}/task/{worker._process.popen.pid}/children").read().split()[0])
 print(worker.uid, worker._process.popen.pid, init, flush=True)

@@ -1,0 +1,27 @@
+"""The zygotes that fork the workers: one per process and set of libraries, each ending with its sockets."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from autograder.sandbox.zygotes import Zygote
+from test_sandbox import small_worker
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def parent_of(pid: int) -> int:
+    return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+
+
+def test_workers_are_forked_by_one_zygote_per_process(zygotes):
+    """Two workers of this process are forked by the same zygote (no fresh interpreter
+    each), and a zygote ends as soon as the grader process closes its socket."""
+    with small_worker(["x = 1"], zygotes=zygotes) as first, small_worker(["x = 2"], zygotes=zygotes) as second:
+        zygote = zygotes.serving(())
+        assert parent_of(first._process.popen.pid) == parent_of(second._process.popen.pid) == zygote.popen.pid
+    private = Zygote(())
+    private.close()
+    assert private.popen.returncode is not None
