@@ -48,8 +48,8 @@ ASSIGNMENT = "ps1_mdp_review"
 sys.path[:0] = [str(REPO_ROOT), str(REPO_ROOT / "tests")]
 sys.dont_write_bytecode = True
 
-from autograder import cgroups  # noqa: E402
 from autograder.grader import AssignmentKit, Grader  # noqa: E402
+from autograder.sandbox import Zygotes, cgroups  # noqa: E402
 from notebook_edits import Submission, add_code_cell, write_submission  # noqa: E402
 from ps1_submissions import QL  # noqa: E402
 
@@ -83,7 +83,8 @@ sys.path[:0] = [{repo!r}]
 sys.dont_write_bytecode = True
 from pathlib import Path
 from autograder.grader import AssignmentKit, Grader
-grader = Grader(AssignmentKit.load({assignment!r}), cpu={cpu!r})
+from autograder.sandbox import Zygotes
+grader = Grader(AssignmentKit.load({assignment!r}), zygotes=Zygotes(), cpu={cpu!r})
 grader.warm_up()
 print("ready", flush=True)
 while True:
@@ -159,11 +160,11 @@ def main() -> None:
     cpus = sorted(os.sched_getaffinity(0))
     if len(cpus) < 2:
         raise SystemExit("this needs two CPUs: one per grading process")
-    with tempfile.TemporaryDirectory(prefix="neighbours-") as folder:
+    with tempfile.TemporaryDirectory(prefix="neighbours-") as folder, Zygotes() as zygotes:
         correct = write_submission(ASSIGNMENT, Submission("correct"), Path(folder))
         hog = write_submission(ASSIGNMENT, Submission("hog", edits=[add_code_cell(QL, HOG_CELL.format(
             hogs=options.hogs))]), Path(folder))
-        grader = Grader(AssignmentKit.load(ASSIGNMENT), cpu=cpus[0])
+        grader = Grader(AssignmentKit.load(ASSIGNMENT), zygotes=zygotes, cpu=cpus[0])
         grader.warm_up()
         timed_grading(grader, correct)  # the reference's answers are computed once, here
         times = {"alone": [], "pinned": [], "unpinned": []}
