@@ -32,7 +32,7 @@ file (in strings too, so a count over-estimates): each is a Python object, in me
 several times its size in the file, when the notebook is parsed. The assignments' hold
 fewer than 300; outputs of printed arrays or JSON can hold many more."""
 
-# --- text from a worker: errors, program reports, output (sandbox.py, grader.py) -------
+# --- text from a worker: errors, program reports, output (sandbox/, grader.py) ---------
 
 NAME_CHARS = 100
 """An exception type's name."""
