@@ -118,7 +118,7 @@ def test_each_result_of_a_batch_is_checked_against_its_own_request():
 @pytest.mark.parametrize("reply", [math.nan, "0.5", True, None])
 def test_a_call_returns_the_kind_it_states(reply):
     """A single call's result is checked too: NaN, a string or a bool where a finite
-    number is due is a BadReply, tagged with the session's origin."""
+    number is due is a BadReply, tagged with the session."""
     agent = agent_of(reply)
     with pytest.raises(BadReply) as raised:
         agent.call("q_value", 1, "walk", returns=FINITE_NUMBER)
