@@ -23,7 +23,7 @@ namespaces fail, it falls back to a plain process with the limits only, and says
         action = worker.request({"op": "call", "handle": agent, "method": "get_action",
                                  "args": [1], "kwargs": {}}, timeout=5)
 
-The modules, one job each: limits (what a worker may use), paths (the path policy),
+The modules, one job each: limits (what a worker may use), paths (the path policy), launch,
 allowlist (what its root holds), namespaces, uids, cgroups, zygotes, process (ending a
 worker's process tree), output (its capped output), exchange (requests and replies),
 diagnosis (how a worker ended; the isolation line), cpus, worker (the client).

@@ -22,10 +22,11 @@ import weakref
 
 from .. import error_reports
 from ..errors import SandboxError, SandboxWarning, WorkerError
-from . import allowlist, cgroups, namespaces
+from . import cgroups, namespaces
 from .diagnosis import describe_isolation
 from .exchange import Exchange
-from .limits import CLEAN_ENVIRONMENT, PRELOAD, Limits, MiB
+from .launch import check_file, pipes, worker_config, worker_environment
+from .limits import PRELOAD, Limits, MiB
 from .output import OutputDrain
 from .paths import closed_to_others, default_protected_paths, needed_paths, resolve
 from .process import WorkerProcess
@@ -165,27 +166,14 @@ class Worker(Exchange):
                       "resource limits only, the protected folders are not hidden", SandboxWarning, stacklevel=3)
 
     def _config(self, workdir, group: cgroups.Group | None = None) -> dict:
-        """What worker_main.py's `run` needs to know (the zygote has protocol.py's source)."""
-        return {
-            "cgroup": list(group.folders) if group is not None else [],
-            "isolate": self._namespace_problem is None,
-            "uid": self.uid, "gid": self.uid,
-            "root": None if self._namespace_problem else {
-                **allowlist.worker_root(self.preload, tuple(self.protected_paths)),
-                "files": allowlist.etc_files(self.uid, workdir)},
-            "hide": self.protected_paths,
-            "workdir": workdir,
-            "folder_bytes": self.limits.folder_bytes,
-            "limits": {field: getattr(self.limits, field) for field in
-                       ("memory_bytes", "cpu_seconds", "file_bytes", "processes", "open_files", "output_bytes")},
-            "preload": list(self.preload),
-            "seed": self.seed,
-            "cpu": self.cpu,
-        }
+        """What worker_main.py's `run` needs to know (see launch.worker_config)."""
+        return worker_config(limits=self.limits, isolate=self._namespace_problem is None, uid=self.uid,
+                             protected_paths=self.protected_paths, preload=self.preload, seed=self.seed,
+                             cpu=self.cpu, workdir=workdir, group=group)
 
     def _environment(self, workdir) -> dict[str, str]:
         """A clean environment: nothing of the grader's, one thread for the numeric libraries."""
-        return {**CLEAN_ENVIRONMENT, "HOME": workdir, "TMPDIR": "/tmp" if self._namespace_problem is None else workdir}
+        return worker_environment(workdir, isolate=self._namespace_problem is None)
 
     def _make_fallback_folder(self) -> str:
         self._fallback_folder = tempfile.mkdtemp(prefix=f"sandbox-{self.name}-")
@@ -307,21 +295,3 @@ class Worker(Exchange):
         if self._drain is None:
             return ""
         return self._drain.text(self._worker_cut)
-
-
-def pipes() -> tuple[dict[str, int], dict[str, int]]:
-    """Three pipes, as (the grader's ends, the worker's ends), each by name."""
-    requests_r, requests_w = os.pipe()
-    replies_r, replies_w = os.pipe()
-    status_r, status_w = os.pipe()
-    return ({"requests": requests_w, "replies": replies_r, "status": status_r},
-            {"requests": requests_r, "replies": replies_w, "status": status_w})
-
-
-def check_file(name, data) -> None:
-    """A file for the working folder: a relative path without `..`, and bytes."""
-    parts = name.split("/") if isinstance(name, str) else []
-    if not parts or name.startswith("/") or any(part in ("", ".", "..") for part in parts):
-        raise ValueError(f"a file name must be a relative path without '..', not {name!r}")
-    if not isinstance(data, bytes):
-        raise TypeError(f"the content of {name} must be bytes")
