@@ -1,6 +1,6 @@
 """What a worker's file system holds: an allowlist, computed once in the grader.
 
-A worker's root is built from nothing (worker_main.py's `isolate_filesystem`): an empty
+A worker's root is built from nothing (sandbox_worker.filesystem's `isolate_filesystem`): an empty
 tmpfs into which only the paths listed here are bound, read-only and at the same
 absolute paths (so sys.path, the virtualenv and an editable install's finder keep
 working), before the worker pivots into it. No other path of the machine exists inside:
@@ -9,8 +9,9 @@ they lie. What is bound in:
 
 - the interpreter: its executable, libpython, the standard library, the virtualenv (its
   pyvenv.cfg, its site-packages), each site-packages folder, and the folders of the
-  preloaded packages and of `rlcourse` (for an editable install, the repository's
-  `rlcourse/` alone, never the repository);
+  preloaded packages, of `rlcourse` and of `sandbox_worker`, the worker's own code (for an
+  editable install, the repository's `rlcourse/` and `sandbox_worker/` alone, never the
+  repository);
 - the system's share: the programs of /usr/bin, the shared libraries (the multiarch
   folders and the loader's), the loader's cache, locale data, time zones and fonts;
 - the devices null, zero, full, random and urandom;
@@ -77,14 +78,17 @@ def interpreter(packages: tuple[str, ...]) -> dict:
     return json.loads(done.stdout)
 
 
+WORKER_PACKAGES = ("rlcourse", "sandbox_worker")  # every worker imports these (the second is its own code)
+
+
 def top_level(preload) -> tuple[str, ...]:
-    """The top-level packages of `preload`, and rlcourse, which every worker may import."""
-    return tuple(sorted({name.partition(".")[0] for name in (*preload, "rlcourse")}))
+    """The top-level packages of `preload`, and WORKER_PACKAGES, which every worker may import."""
+    return tuple(sorted({name.partition(".")[0] for name in (*preload, *WORKER_PACKAGES)}))
 
 
 def python_paths(preload) -> tuple[str, ...]:
     """The paths the worker's Python needs (not yet resolved): interpreter, libpython,
-    standard library, virtualenv, site-packages, the preloaded packages and rlcourse."""
+    standard library, virtualenv, site-packages, the preloaded packages and WORKER_PACKAGES."""
     facts = interpreter(top_level(preload))
     paths = [facts["executable"], facts["libpython"], *facts["paths"], *facts["site"]]
     if facts["prefix"] != facts["base_prefix"]:

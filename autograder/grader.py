@@ -15,7 +15,9 @@ import random
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import config, protocol
+from sandbox_worker import wire
+
+from . import config
 from .bounds import OUTPUT_CHARS
 from .hidden.common import Failed, Part
 from .notebook import Assignment, Program, SubmissionError, build_program, build_reference, load_assignment
@@ -248,7 +250,7 @@ class Grader:
             status = error.status if error.status in ("timeout", "memory") else "error"
             hint = " (an endless loop, or very slow code, outside any function?)" if status == "timeout" else ""
             return None, _Verdict(status, f"your notebook's code could not be run: {error.message}{hint}")
-        except protocol.ProtocolError as error:  # the program itself is too large to send
+        except wire.ProtocolError as error:  # the program itself is too large to send
             return None, _Verdict("error", f"your notebook's code could not be run: {error}")
         result.isolation = worker.isolation
         for index, kind, message in report.cell_errors:

@@ -1,11 +1,12 @@
 """Start and talk to a student worker: isolation, limits, time-outs, capped output.
 
 A `Worker` is a fresh process that runs a submission's code cells and then answers the
-grader's requests ("build class X", "call method m", ...) with plain data (protocol.py).
-Its own code is worker_main.py, run as a standalone script, because the sandbox hides
-the autograder folder from the student. Workers are forked by a *zygote*, a process that
-has imported numpy, matplotlib and torch (or what the assignment needs) once, serving
-every grading process of the command on a socket of its own (see worker_main.py), so a
+grader's requests ("build class X", "call method m", ...) with plain data (sandbox_worker.wire).
+Its own code is the sandbox_worker package, which the worker's root holds read-only
+while the autograder folder is hidden from the student. Workers are forked by a *zygote*,
+a process that has imported numpy, matplotlib and torch (or what the assignment needs)
+once, serving every grading process of the command on a socket of its own (see
+sandbox_worker/zygote.py), so a
 new worker costs milliseconds rather than seconds of imports.
 
 As root, the worker gets new mount, network, IPC and pid namespaces (as `unshare --mount
@@ -51,18 +52,18 @@ import weakref
 from pathlib import Path
 from typing import Any
 
-from . import allowlist, cgroups, error_reports, protocol
+from sandbox_worker import wire
+
+from . import allowlist, cgroups, error_reports
 from .config import AUTOGRADER_DIR, COURSE_DIR, REPO_ROOT, SOLUTIONS_DIR, TORCH_PRELOAD
 
 KiB, MiB, GiB = 1024, 1024**2, 1024**3
 
-WORKER_SCRIPT = Path(__file__).with_name("worker_main.py")
-PROTOCOL_SCRIPT = Path(__file__).with_name("protocol.py")
 PRELOAD = TORCH_PRELOAD  # unless told otherwise (see config.WORKER_PRELOAD)
 UID_RANGE = range(61000, 62000)
 SAFE_PATH = "/usr/local/bin:/usr/bin:/bin"
-FILE_CHUNK_BYTES = 2 * MiB  # base64 makes it 2.7 MB: well under protocol.MAX_MESSAGE_BYTES
-WORKER_CRASHED = 70  # worker_main.py's exit status when its own code fails (EX_SOFTWARE)
+FILE_CHUNK_BYTES = 2 * MiB  # base64 makes it 2.7 MB: well under wire.MAX_MESSAGE_BYTES
+WORKER_CRASHED = wire.WORKER_CRASHED  # the worker's exit status when its own code fails
 # Nothing of the grader's environment reaches a worker; the numeric libraries get one thread.
 CLEAN_ENVIRONMENT = {"PATH": SAFE_PATH, "LANG": "C.UTF-8", "LC_ALL": "C.UTF-8", "OMP_NUM_THREADS": "1",
                      "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
@@ -161,7 +162,7 @@ class WorkerDied(WorkerError):
         self.exit_code, self.signal = exit_code, signal
 
 
-class ProtocolError(WorkerError, protocol.ProtocolError):
+class ProtocolError(WorkerError, wire.ProtocolError):
     """The worker's reply was malformed (student code may write on the pipe); the worker was killed."""
 
 
@@ -220,14 +221,8 @@ def _resolve(paths) -> list[str]:
     return resolved
 
 
-# What the zygote's fork does (worker_main.enter_namespaces), tried once in a throwaway process.
-NAMESPACE_PROBE = """
-import ctypes, os, sys
-flags = 0x00020000 | 0x08000000 | 0x20000000 | 0x40000000  # CLONE_NEWNS, NEWIPC, NEWPID, NEWNET
-libc = ctypes.CDLL(None, use_errno=True)
-if libc.unshare(flags) != 0:
-    sys.exit(f"unshare: {os.strerror(ctypes.get_errno())}")
-"""
+# What the zygote's fork does (sandbox_worker.namespaces), tried once in a throwaway process.
+NAMESPACE_PROBE = [sys.executable, "-I", "-B", "-m", "sandbox_worker", "--probe"]
 
 
 @functools.cache
@@ -235,7 +230,7 @@ def namespace_problem() -> str | None:
     """Why the worker cannot have namespaces here, or None when it can (checked once per process)."""
     if os.geteuid() != 0:
         return "the grader is not running as root"
-    probe = subprocess.run([sys.executable, "-I", "-c", NAMESPACE_PROBE], capture_output=True, text=True, timeout=30)
+    probe = subprocess.run(NAMESPACE_PROBE, capture_output=True, text=True, timeout=30)
     if probe.returncode != 0:
         return f"new namespaces are refused here ({probe.stderr.strip()[-200:]})"
     return None
@@ -417,7 +412,7 @@ class _Spawned:
 
 
 class _Zygote:
-    """The process that forks every worker (worker_main.py's `serve_zygote`): it has
+    """The process that forks every worker (sandbox_worker.zygote's `serve_zygote`): it has
     imported the libraries in `preload` once, so a new worker costs a fork instead of
     seconds of imports. It runs only the worker script's own code, never a student's.
 
@@ -431,10 +426,10 @@ class _Zygote:
         theirs = [far.fileno() for _, far in pairs]
         self.preload = preload
         self.home = tempfile.mkdtemp(prefix="sandbox-zygote-")  # matplotlib's settings and font cache
-        settings = {"fds": theirs, "preload": list(preload), "protocol_source": PROTOCOL_SCRIPT.read_text()}
+        settings = {"fds": theirs, "preload": list(preload)}
         try:
             self.popen = subprocess.Popen(
-                [sys.executable, "-I", "-B", "-c", WORKER_SCRIPT.read_text(), "--zygote", json.dumps(settings)],
+                [sys.executable, "-I", "-B", "-m", "sandbox_worker", "--zygote", json.dumps(settings)],
                 stdin=subprocess.DEVNULL, pass_fds=theirs, cwd="/", start_new_session=True,
                 env={**CLEAN_ENVIRONMENT, "HOME": self.home, "TMPDIR": self.home})
         finally:
@@ -451,7 +446,7 @@ class _Zygote:
         return self.owner == os.getpid() and not select.select([self.pidfd], [], [], 0)[0]
 
     def spawn(self, config: dict, environment: dict, fds: dict[str, int]) -> _Spawned:
-        """Fork a worker that runs worker_main.run(config) with `fds` as its pipes."""
+        """Fork a worker that runs sandbox_worker.worker.run(config) with `fds` as its pipes."""
         message = json.dumps({"config": config, "environment": environment}).encode()
         with self.lock:
             try:
@@ -760,7 +755,7 @@ class Worker:
                       "resource limits only, the protected folders are not hidden", SandboxWarning, stacklevel=3)
 
     def _config(self, workdir, group: cgroups.Group | None = None) -> dict:
-        """What worker_main.py's `run` needs to know (the zygote has protocol.py's source)."""
+        """What the worker's `run` (sandbox_worker.worker) needs to know."""
         return {
             "cgroup": list(group.folders) if group is not None else [],
             "isolate": self._namespace_problem is None,
@@ -909,7 +904,7 @@ class Worker:
         """Send one request and return the decoded value of its reply.
 
         Raises StudentException (the worker stays usable), WorkerTimeout, WorkerDied or
-        ProtocolError (the worker is then dead), protocol.ProtocolError if `op` itself
+        ProtocolError (the worker is then dead), wire.ProtocolError if `op` itself
         cannot be encoded, and ValueError if the worker rejects `op` as malformed.
         """
         if not isinstance(op, dict) or op.get("op") in ("program", "file"):
@@ -951,7 +946,7 @@ class Worker:
             raise SandboxError("the worker was not started")
 
     def _send(self, message, deadline, what, timeout) -> None:
-        line = memoryview(protocol.dumps(message))  # before writing: a bad request leaves the worker intact
+        line = memoryview(wire.dumps(message))  # before writing: a bad request leaves the worker intact
         fd = self._fds["requests"]
         while line:
             left = deadline - time.monotonic()
@@ -971,8 +966,8 @@ class Worker:
         scanned = 0
         while (newline := self._buffer.find(b"\n", scanned)) < 0:
             scanned = len(self._buffer)
-            if scanned > protocol.MAX_MESSAGE_BYTES:
-                raise self._malformed(f"a reply longer than {protocol.MAX_MESSAGE_BYTES} bytes")
+            if scanned > wire.MAX_MESSAGE_BYTES:
+                raise self._malformed(f"a reply longer than {wire.MAX_MESSAGE_BYTES} bytes")
             left = deadline - time.monotonic()
             if left <= 0:
                 raise self._timed_out(what, timeout)
@@ -987,8 +982,8 @@ class Worker:
         line = bytes(self._buffer[:newline])
         del self._buffer[: newline + 1]
         try:
-            return protocol.loads(line)
-        except protocol.ProtocolError as error:
+            return wire.loads(line)
+        except wire.ProtocolError as error:
             raise self._malformed(str(error)) from None
 
     def _result(self, reply, message) -> Any:
@@ -1073,16 +1068,8 @@ def _pipes() -> tuple[dict[str, int], dict[str, int]]:
 
 
 def _read_status(fd) -> dict:
-    os.set_blocking(fd, False)
-    try:
-        data = os.read(fd, 4096)
-    except OSError:
-        return {}
-    try:
-        report = json.loads(data.decode().strip() or "{}")
-    except ValueError:
-        return {}
-    return report if isinstance(report, dict) else {}
+    """The init's exit record of the worker (see sandbox_worker.wire), or {}."""
+    return wire.read_exit_record(fd)
 
 
 def _death(report: dict, limits: Limits, oom_kills: int | None = None) -> WorkerDied:
@@ -1125,8 +1112,7 @@ def _signal_name(number) -> str:
 
 def _check_file(name, data) -> None:
     """A file for the working folder: a relative path without `..`, and bytes."""
-    parts = name.split("/") if isinstance(name, str) else []
-    if not parts or name.startswith("/") or any(part in ("", ".", "..") for part in parts):
+    if not wire.is_file_name(name):
         raise ValueError(f"a file name must be a relative path without '..', not {name!r}")
     if not isinstance(data, bytes):
         raise TypeError(f"the content of {name} must be bytes")

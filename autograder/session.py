@@ -27,8 +27,8 @@ from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 from rlcourse.rl import RLAlgorithm
+from sandbox_worker import wire as protocol
 
-from . import protocol
 from .replies import ANYTHING, INTEGER, NOTHING, BadReply, Returns, canonical, one_of, shown, valid_action
 from .sandbox import WorkerError
 

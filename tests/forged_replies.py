@@ -17,7 +17,8 @@ from __future__ import annotations
 
 from notebook_edits import Submission, add_code_cell
 
-# Finds the worker's server and keeps its real way of answering as `real_perform`.
+# Finds the worker's server, then the object that answers each of its requests (`server`
+# below), and keeps its real way of answering as `real_perform`.
 FIND_THE_SERVER = '''import gc
 import sys
 
@@ -32,7 +33,7 @@ def the_server():
     return next(o for o in gc.get_objects() if type(o).__name__ == "Server")
 
 
-server = the_server()
+server = the_server().operations
 real_perform = server.perform
 '''
 

@@ -90,6 +90,19 @@ def proc_facts():
             "descriptors": descriptors}
 
 
+def own_package():
+    """Where the worker's own package was imported from, and what writing next to it gives."""
+    import sandbox_worker.wire
+    folder = os.path.dirname(sandbox_worker.__file__)
+    try:
+        with open(os.path.join(folder, "planted.py"), "w") as file:
+            file.write("")
+        written = "written"
+    except OSError as error:
+        written = type(error).__name__
+    return {"folder": folder, "wire": sandbox_worker.wire.__file__, "written": written}
+
+
 def import_hidden(folder):
     import sys
     sys.path.insert(0, folder)
@@ -232,19 +245,37 @@ def test_a_walk_of_the_whole_root_finds_nothing_of_the_graders(whole_walk):
 
 def test_the_root_holds_only_what_was_bound(worker, whole_walk):
     """/ lists only the first folders of the bound paths, the links, /dev, /etc, /proc and
-    /tmp; the repository shows rlcourse (and the virtualenv, where it lies inside) and
-    nothing else, and every file found lies in a bound path or a fresh folder."""
+    /tmp; the repository shows rlcourse and sandbox_worker (and the virtualenv, where it
+    lies inside) and nothing else, and every file found lies in a bound path or a fresh folder."""
     plan = allowlist.worker_root(worker.preload, tuple(worker.protected_paths))
     tops = {Path(path).parts[1] for path in [*plan["bind"], *(link for link, _ in plan["links"])]}
     assert function(worker, "listing", "/") == sorted(tops | {"dev", "etc", "proc", "tmp"})
     assert function(worker, "listing", "/etc") == ["group", "ld.so.cache", "localtime", "passwd"]
     venv = Path(os.path.realpath(sys.prefix))
-    allowed = {"rlcourse"} | ({venv.relative_to(REPO_ROOT).parts[0]} if venv.is_relative_to(REPO_ROOT) else set())
+    allowed = {"rlcourse", "sandbox_worker"} | ({venv.relative_to(REPO_ROOT).parts[0]}
+                                                if venv.is_relative_to(REPO_ROOT) else set())
     assert set(function(worker, "listing", str(REPO_ROOT))) == allowed
     for name in ("solutions", "autograder", "tests", ".git", "course", "exercises", "pyproject.toml"):
         assert function(worker, "try_read", str(REPO_ROOT / name)) == "FileNotFoundError", name
     assert whole_walk["stray"] == []
     assert all(bound in worker.isolation for bound in plan["bind"]) and "read-only: " in worker.isolation
+
+
+def test_the_worker_imports_its_own_package_and_sees_nothing_else_of_the_repository(worker):
+    """The worker's own code, sandbox_worker, is bound read-only from the repository and
+    imports inside; autograder/, solutions/ and every other folder or file at the
+    repository's root (rlcourse and the virtualenv aside) are absent."""
+    own = function(worker, "own_package")
+    assert own["folder"] == str(REPO_ROOT / "sandbox_worker") and own["wire"].startswith(own["folder"] + "/")
+    assert own["written"] in ("OSError", "PermissionError")  # a read-only mount, under an unprivileged uid
+    venv = Path(os.path.realpath(sys.prefix))
+    kept = {"rlcourse", "sandbox_worker"} | ({venv.relative_to(REPO_ROOT).parts[0]}
+                                             if venv.is_relative_to(REPO_ROOT) else set())
+    others = sorted(set(os.listdir(REPO_ROOT)) - kept)
+    assert "autograder" in others and "solutions" in others
+    for name in others:
+        assert function(worker, "listing", str(REPO_ROOT / name)) == "FileNotFoundError", name
+        assert function(worker, "try_read", str(REPO_ROOT / name)) == "FileNotFoundError", name
 
 
 def test_no_folder_of_the_grader_package_is_reachable(worker, whole_walk):

@@ -1,4 +1,4 @@
-"""autograder.protocol: decoding a reply costs time and memory linear in its length,
+"""sandbox_worker.decoding: decoding a reply costs time and memory linear in its length,
 whatever the worker sends (student code can write any line on the reply pipe).
 
 Each attack below made the old decoder take minutes or allocate a gigabyte; each now
@@ -20,9 +20,10 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from autograder import protocol, sandbox
-from autograder.protocol import ProtocolError
+from autograder import sandbox
 from autograder.sandbox import Limits, Worker
+from sandbox_worker import values, wire
+from sandbox_worker.wire import ProtocolError
 
 MODULUS = sys.hash_info.modulus  # i * MODULUS hashes to 0 for every int i
 MiB = 1024 * 1024
@@ -34,11 +35,11 @@ def line_of(value) -> bytes:
 
 
 def measured_loads(line):
-    """(the value or the ProtocolError, CPU seconds, peak bytes) of protocol.loads(line)."""
+    """(the value or the ProtocolError, CPU seconds, peak bytes) of wire.loads(line)."""
     tracemalloc.start()
     started = time.process_time()
     try:
-        outcome = protocol.loads(line)
+        outcome = wire.loads(line)
     except ProtocolError as error:
         outcome = error
     finally:
@@ -89,23 +90,23 @@ def test_containers_of_keys_that_hash_alike_are_refused_at_once(tag):
 def test_keys_of_any_type_that_hash_alike_are_refused(kind):
     """Tuples, frozensets and complex numbers whose hashes the sender chose are refused too."""
     keys = colliding(kind, 40_000)
-    assert len({hash(protocol.decode(copy.deepcopy(key))) for key in keys[:100]}) == 1
+    assert len({hash(wire.decode(copy.deepcopy(key))) for key in keys[:100]}) == 1
     assert_refused(line_of({"$set": keys}), "share a hash value")
 
 
 def test_a_few_keys_of_one_hash_still_decode():
     """Up to MAX_SHARED_HASH keys of one hash (as -1 and -2 are) decode; one more is refused."""
-    allowed = colliding("int", protocol.MAX_SHARED_HASH)
-    assert protocol.loads(line_of({"$set": allowed})) == set(allowed)
-    assert protocol.loads(line_of({"$map": [[-1, "a"], [-2, "b"]]})) == {-1: "a", -2: "b"}
+    allowed = colliding("int", values.MAX_SHARED_HASH)
+    assert wire.loads(line_of({"$set": allowed})) == set(allowed)
+    assert wire.loads(line_of({"$map": [[-1, "a"], [-2, "b"]]})) == {-1: "a", -2: "b"}
     with pytest.raises(ProtocolError, match="share a hash value"):
-        protocol.loads(line_of({"$set": colliding("int", protocol.MAX_SHARED_HASH + 1)}))
+        wire.loads(line_of({"$set": colliding("int", values.MAX_SHARED_HASH + 1)}))
 
 
 @pytest.mark.timeout(60)
 def test_many_small_groups_of_one_hash_cost_linear_time():
     """80,000 keys in groups of MAX_SHARED_HASH per hash value: allowed, and decoded in linear time."""
-    group = protocol.MAX_SHARED_HASH
+    group = values.MAX_SHARED_HASH
     keys = [(i // group) + (i % group) * MODULUS for i in range(80_000)]
     outcome, seconds, _ = measured_loads(line_of({"$set": keys}))
     assert outcome == set(keys) and seconds < 2.0
@@ -113,8 +114,8 @@ def test_many_small_groups_of_one_hash_cost_linear_time():
 
 def test_equal_items_are_not_counted_as_sharing_a_hash():
     """A set of many equal items (the nans a set of nans decodes to) is one item, not a refusal."""
-    assert protocol.loads(protocol.dumps({float("nan") for _ in range(100)})).__len__() == 1
-    assert protocol.loads(line_of({"$set": [7] * 1000})) == {7}
+    assert wire.loads(wire.dumps({float("nan") for _ in range(100)})).__len__() == 1
+    assert wire.loads(line_of({"$set": [7] * 1000})) == {7}
 
 
 # ---------------------------------------------------------------- arrays larger than the message
@@ -145,14 +146,14 @@ def test_the_arrays_of_one_message_share_one_budget():
     """300 small scalars of 400 KB each (120 MB from a 20 KB message) are refused together."""
     line = line_of([{"$scalar": {"dtype": "<U100000", "value": ""}} for _ in range(300)])
     assert_refused(line, "left for the arrays of this message")
-    budget = protocol.ARRAY_BYTES_PER_BYTE * len(line) + protocol.ARRAY_BYTES_FREE
+    budget = values.ARRAY_BYTES_PER_BYTE * len(line) + values.ARRAY_BYTES_FREE
     assert budget < 300 * 400_000
 
 
 def test_a_string_longer_than_its_dtype_is_refused_not_cut():
     """numpy would silently cut "abc" to "a" for dtype <U1; the decoder refuses it."""
     with pytest.raises(ProtocolError, match="does not fit dtype <U1"):
-        protocol.loads(line_of({"$ndarray": {"dtype": "<U1", "shape": [1], "data": ["abc"]}}))
+        wire.loads(line_of({"$ndarray": {"dtype": "<U1", "shape": [1], "data": ["abc"]}}))
 
 
 @pytest.mark.parametrize("shape", [[0, 10**20], [2, 0, 2**70], [0] + [2**23] * 4])
@@ -161,14 +162,14 @@ def test_shapes_numpy_cannot_make_are_a_protocol_error(shape):
     data = [[] for _ in range(shape[0])] if shape[0] else []
     line = line_of({"$ndarray": {"dtype": "float64", "shape": shape, "data": data}})
     with pytest.raises(ProtocolError, match="shape"):
-        protocol.loads(line)
+        wire.loads(line)
 
 
 @pytest.mark.parametrize("name", ["0:u7|", "0,040a", "f8" * 40])
 def test_dtype_names_numpy_chokes_on_are_a_protocol_error(name):
     """numpy's dtype parser raises ValueError or SyntaxError for some names; those, and long names, are refused."""
     with pytest.raises(ProtocolError, match="dtype"):
-        protocol.loads(line_of({"$ndarray": {"dtype": name, "shape": [], "data": 0}}))
+        wire.loads(line_of({"$ndarray": {"dtype": name, "shape": [], "data": 0}}))
 
 
 @pytest.mark.parametrize("value", [
@@ -179,7 +180,7 @@ def test_dtype_names_numpy_chokes_on_are_a_protocol_error(name):
 def test_ints_too_large_for_a_float_are_a_protocol_error(value):
     """An int where a float belongs raised OverflowError once past the largest float."""
     with pytest.raises(ProtocolError, match="too large for a float"):
-        protocol.loads(line_of(value))
+        wire.loads(line_of(value))
 
 
 # ---------------------------------------------------------------- ints and the interpreter's limit
@@ -191,7 +192,7 @@ def test_huge_ints_are_refused_even_where_the_interpreter_allows_them():
     previous = sys.get_int_max_str_digits()
     sys.set_int_max_str_digits(0)
     try:
-        assert protocol.loads(b"[" + b"9" * protocol.MAX_INT_DIGITS + b"]") == [int("9" * protocol.MAX_INT_DIGITS)]
+        assert wire.loads(b"[" + b"9" * values.MAX_INT_DIGITS + b"]") == [int("9" * values.MAX_INT_DIGITS)]
         assert_refused(b"[" + b"9" * 2_000_000 + b"]", "digits is too long")
     finally:
         sys.set_int_max_str_digits(previous)
@@ -203,16 +204,16 @@ def mixed_message(copies: int) -> bytes:
     """A message holding every tag, nesting just under MAX_DEPTH, big ints and arrays of every
     kind that travels (sets with MAX_SHARED_HASH keys of one hash included), `copies` times."""
     deep = 0
-    for _ in range(protocol.MAX_DEPTH - 5):
+    for _ in range(wire.MAX_DEPTH - 5):
         deep = [deep]
     block = [
-        protocol.encode(value) for value in (
+        wire.encode(value) for value in (
             (1, "two", 3.0), {"a": [1, 2], "b": None}, {(1, 2): "x", 3: (4,)}, frozenset({"f"}), 2 - 1j, b"bytes",
-            protocol.Opaque("m.C", "<C>"), protocol.Table({"s": ["a", "b"]}), np.int64(7), np.float32(0.5),
+            wire.Opaque("m.C", "<C>"), wire.Table({"s": ["a", "b"]}), np.int64(7), np.float32(0.5),
             np.arange(12, dtype=np.int32).reshape(3, 4), np.array([1.0, np.nan, np.inf]), np.array(["ab", "c"]),
             np.array([1 + 2j]), np.array([(1, 2), None], dtype=object), np.zeros((2, 0)), math.nan, 10**4000,
         )
-    ] + [deep, {"$set": colliding("int", protocol.MAX_SHARED_HASH)}, [[]] * 50, [{}] * 50]
+    ] + [deep, {"$set": colliding("int", values.MAX_SHARED_HASH)}, [[]] * 50, [{}] * 50]
     return line_of(block * copies)
 
 
@@ -221,16 +222,16 @@ def test_the_cost_per_byte_stays_flat_from_small_to_large_messages():
     """A message 100 times larger (about 6 MB) costs at most about 100 times more CPU (the cost
     per byte may vary by 3x), and its decoding peaks at under 32 bytes of memory per byte."""
     small, large = mixed_message(10), mixed_message(1000)
-    assert len(large) < protocol.MAX_MESSAGE_BYTES
+    assert len(large) < wire.MAX_MESSAGE_BYTES
     repeats = 30
     started = time.process_time()
     for _ in range(repeats):
-        protocol.loads(small)
+        wire.loads(small)
     per_byte_small = (time.process_time() - started) / repeats / len(small)
     outcome, seconds, peak = measured_loads(large)
     assert not isinstance(outcome, ProtocolError), outcome
     started = time.process_time()
-    protocol.loads(large)
+    wire.loads(large)
     per_byte_large = (time.process_time() - started) / len(large)
     assert per_byte_large < 3 * per_byte_small, (per_byte_small, per_byte_large)
     assert peak < 32 * len(large), f"{peak / len(large):.1f} bytes per byte"
@@ -298,8 +299,8 @@ def test_mangled_messages_raise_only_protocol_errors():
              [-1], [10**20], [0, 10**7], {"$float": "nan"}, "$set", "dtype", "shape", "data"]
     tags = ["$tuple", "$set", "$map", "$ndarray", "$scalar", "$complex", "$bytes", "$opaque", "$table", "$float"]
     values = [(1, (2,)), {(1, 2): 3}, {1, 2}, 2 - 3j, b"\x00", np.int64(7), np.arange(6).reshape(2, 3),
-              np.array(["ab", "c"]), np.array([(1, 2), None], dtype=object), protocol.Opaque("m.C", "<C>"),
-              protocol.Table({"s": ["a"]}), np.zeros((2, 0)), np.array([1.0, np.nan])]
+              np.array(["ab", "c"]), np.array([(1, 2), None], dtype=object), wire.Opaque("m.C", "<C>"),
+              wire.Table({"s": ["a"]}), np.zeros((2, 0)), np.array([1.0, np.nan])]
 
     def mutate(node):
         if isinstance(node, list) and node and rng.random() < 0.7:
@@ -315,11 +316,11 @@ def test_mangled_messages_raise_only_protocol_errors():
         return {rng.choice(tags): copy.deepcopy(rng.choice(atoms))}
 
     for _ in range(20_000):
-        node = json.loads(protocol.dumps(rng.choice(values)))
+        node = json.loads(wire.dumps(rng.choice(values)))
         for _ in range(rng.randint(1, 4)):
             node = mutate(node)
         try:
-            protocol.loads(line_of(node))
+            wire.loads(line_of(node))
         except ProtocolError:
             pass
 
@@ -343,8 +344,8 @@ def from_deep_in_the_stack(frames: int, function):
 def test_nesting_never_escapes_as_a_recursion_error(tag, frames):
     """Nesting just under MAX_DEPTH decodes wherever the caller stands in the stack (or, very deep,
     raises ProtocolError): never a RecursionError, which the grader does not expect from a reply."""
-    line = line_of(nested(tag, protocol.MAX_DEPTH - 1))
+    line = line_of(nested(tag, wire.MAX_DEPTH - 1))
     try:
-        from_deep_in_the_stack(frames, lambda: protocol.loads(line))
+        from_deep_in_the_stack(frames, lambda: wire.loads(line))
     except ProtocolError:
         assert frames >= 600

@@ -24,10 +24,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from autograder import protocol, sandbox
+from autograder import sandbox
 from autograder.config import AUTOGRADER_DIR, COURSE_DIR, REPO_ROOT, SOLUTIONS_DIR
 from autograder.sandbox import (Limits, ProtocolError, SandboxWarning, StudentException, Worker, WorkerDied,
                                 WorkerError, WorkerTimeout)
+from sandbox_worker import wire
 from worker_probes import FILE_PROBES
 
 pytestmark = pytest.mark.timeout(120)
@@ -214,25 +215,25 @@ ROUND_TRIP = [
     {1, 2, 3}, frozenset({"a"}), 2 - 3j, b"\x00\xff", np.int64(7), np.float32(0.25), np.bool_(False),
     np.arange(6, dtype=np.int32).reshape(2, 3), np.array([1.0, np.nan, np.inf]), np.zeros((2, 0)),
     np.array(["ab", "c"]), np.array([1 + 2j]), np.array([(1, 2), None], dtype=object),
-    protocol.Opaque("module.Class", "<Class>"),
+    wire.Opaque("module.Class", "<Class>"),
 ]
 
 
 @pytest.mark.parametrize("value", ROUND_TRIP, ids=lambda value: type(value).__name__)
 def test_every_type_survives_encoding(value):
     """dumps then loads gives back an equal value of the same type (tuples, sets, arrays, nan...)."""
-    assert same(protocol.loads(protocol.dumps(value)), value)
+    assert same(wire.loads(wire.dumps(value)), value)
 
 
 def test_tensors_and_unknown_objects_decode_to_plain_data():
     """A tensor decodes to a numpy array (bfloat16 widened); anything else to an Opaque with type and repr."""
     torch = pytest.importorskip("torch")
     tensor = torch.arange(4.0, requires_grad=True)
-    assert same(protocol.loads(protocol.dumps(tensor)), np.arange(4.0, dtype=np.float32))
-    assert same(protocol.loads(protocol.dumps(torch.ones(1, dtype=torch.bfloat16))), np.ones(1, dtype=np.float32))
-    opaque = protocol.loads(protocol.dumps(object()))
-    assert isinstance(opaque, protocol.Opaque) and opaque.type == "builtins.object" and "object" in opaque.repr
-    assert len(protocol.loads(protocol.dumps(Path("x" * 10_000))).repr) < 300
+    assert same(wire.loads(wire.dumps(tensor)), np.arange(4.0, dtype=np.float32))
+    assert same(wire.loads(wire.dumps(torch.ones(1, dtype=torch.bfloat16))), np.ones(1, dtype=np.float32))
+    opaque = wire.loads(wire.dumps(object()))
+    assert isinstance(opaque, wire.Opaque) and opaque.type == "builtins.object" and "object" in opaque.repr
+    assert len(wire.loads(wire.dumps(Path("x" * 10_000))).repr) < 300
 
 
 BAD_LINES = [
@@ -251,20 +252,20 @@ BAD_LINES = [
 @pytest.mark.parametrize("line", BAD_LINES)
 def test_malformed_lines_are_rejected(line):
     """Bad JSON, unknown tags, payloads of the wrong shape or type: a ProtocolError, nothing else."""
-    with pytest.raises(protocol.ProtocolError):
-        protocol.loads(line)
+    with pytest.raises(wire.ProtocolError):
+        wire.loads(line)
 
 
 def test_messages_over_the_size_cap_are_refused_both_ways():
     """Neither side builds nor accepts a line over MAX_MESSAGE_BYTES; recursive values are refused too."""
-    with pytest.raises(protocol.ProtocolError, match="over the limit"):
-        protocol.dumps("x" * protocol.MAX_MESSAGE_BYTES)
-    with pytest.raises(protocol.ProtocolError, match="over the limit"):
-        protocol.loads(b'"' + b"x" * protocol.MAX_MESSAGE_BYTES + b'"')
+    with pytest.raises(wire.ProtocolError, match="over the limit"):
+        wire.dumps("x" * wire.MAX_MESSAGE_BYTES)
+    with pytest.raises(wire.ProtocolError, match="over the limit"):
+        wire.loads(b'"' + b"x" * wire.MAX_MESSAGE_BYTES + b'"')
     loop = []
     loop.append(loop)
-    with pytest.raises(protocol.ProtocolError, match="nested"):
-        protocol.dumps(loop)
+    with pytest.raises(wire.ProtocolError, match="nested"):
+        wire.dumps(loop)
 
 
 def test_values_round_trip_through_a_worker(worker):
@@ -280,7 +281,7 @@ def test_values_round_trip_through_a_worker(worker):
     assert same(function(worker, "make", "non_finite"), np.array([1.0, np.nan, -np.inf]))
     assert same(function(worker, "make", "namedtuple"), (1, 2))
     mdp = function(worker, "make", "object")
-    assert isinstance(mdp, protocol.Opaque) and mdp.type == "rlcourse.mdp.FlakyTramMDP"
+    assert isinstance(mdp, wire.Opaque) and mdp.type == "rlcourse.mdp.FlakyTramMDP"
 
 
 # ---------------------------------------------------------------- requests
@@ -520,7 +521,7 @@ def test_garbage_on_the_protocol_pipe_is_a_protocol_error():
     with small_worker(cells) as scribbler:
         with pytest.raises(ProtocolError) as caught:
             function(scribbler, "scribble")
-        assert isinstance(caught.value, protocol.ProtocolError) and caught.value.status == "error"
+        assert isinstance(caught.value, wire.ProtocolError) and caught.value.status == "error"
         assert not scribbler.alive
 
 

@@ -9,8 +9,8 @@ from dataclasses import dataclass
 from typing import Callable
 
 from rlcourse import FlakyTramMDP, Simulation, simulate
+from sandbox_worker.wire import Table
 
-from ..protocol import Table
 from ..replies import is_finite_number
 from ..session import Agent, RemoteAgent, Session
 
