@@ -6,8 +6,7 @@ Its own code is the sandbox_worker package, which the worker's root holds read-o
 while the autograder folder is hidden from the student. Workers are forked by a *zygote*,
 a process that has imported numpy, matplotlib and torch (or what the assignment needs)
 once, serving every grading process of the command on a socket of its own (see
-sandbox_worker/zygote.py), so a
-new worker costs milliseconds rather than seconds of imports.
+sandbox_worker/zygote.py), so a new worker costs milliseconds rather than seconds of imports.
 
 As root, the worker gets new mount, network, IPC and pid namespaces (as `unshare --mount
 --net --pid --ipc --fork --kill-child --mount-proc` would give): a root file system built
@@ -414,7 +413,7 @@ class _Spawned:
 class _Zygote:
     """The process that forks every worker (sandbox_worker.zygote's `serve_zygote`): it has
     imported the libraries in `preload` once, so a new worker costs a fork instead of
-    seconds of imports. It runs only the worker script's own code, never a student's.
+    seconds of imports. It runs only the worker package's own code, never a student's.
 
     It serves `connections` processes, each on a socket of its own: the process that
     starts it, or the grading processes about to be forked from it (each keeps its own

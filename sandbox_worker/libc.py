@@ -1,4 +1,4 @@
-"""The C library calls Python 3.11 lacks (mount, unshare, prctl, pivot_root), raising OSError on failure."""
+"""The C library, and the calls Python 3.11 lacks (mount, unshare, pivot_root, umount2) raising OSError."""
 
 import ctypes
 import functools

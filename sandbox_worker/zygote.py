@@ -1,7 +1,7 @@
 """The zygote: imports the assignment's libraries once, then forks a worker for each request it gets.
 
-It runs as the grader's user and runs no student code ever; a fork costs milliseconds
-where importing the libraries again would cost seconds. A forked process joins the
+It runs as the grader's user and runs no student code ever; a new worker is a fork of
+it, which has the libraries already. A forked process joins the
 worker's control groups, dies with the zygote, leaves the grader's session, enters the
 worker's namespaces and runs the worker (`worker.run`).
 """

@@ -1,7 +1,7 @@
 """sandbox_worker.decoding: decoding a reply costs time and memory linear in its length,
 whatever the worker sends (student code can write any line on the reply pipe).
 
-Each attack below made the old decoder take minutes or allocate a gigabyte; each now
+Each attack below would make a naive decoder take minutes or allocate a gigabyte; each
 gets a ProtocolError saying what was refused, within a time bound far above the honest
 cost (CPU time of this process, so that a loaded machine does not make them flaky) and
 a memory bound (the peak that tracemalloc sees, numpy's buffers included).
