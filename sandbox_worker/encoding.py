@@ -14,8 +14,9 @@ import sys
 from .values import (ARRAY_KINDS, MAX_DEPTH, MAX_INT_BITS, MAX_MESSAGE_BYTES, REPR_CHARS, Opaque, ProtocolError, Table,
                      looks_like_tag)
 
+
 def encode(value, depth=0):
-    """`value` as a JSON-ready structure (see the module docstring for the rules)."""
+    """`value` as a JSON-ready structure (the rules are in `wire`'s docstring)."""
     if depth > MAX_DEPTH:
         raise ProtocolError(f"the value is nested deeper than {MAX_DEPTH} levels (is it recursive?)")
     # The exact built-in types first: they make up nearly every message, and checking
