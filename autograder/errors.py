@@ -9,7 +9,7 @@ by it.
 
 from __future__ import annotations
 
-from . import protocol
+from sandbox_worker import wire
 
 ORIGINS = ("student", "reference", "grader")
 
@@ -63,7 +63,7 @@ class WorkerDied(WorkerError):
         self.exit_code, self.signal = exit_code, signal
 
 
-class ProtocolError(WorkerError, protocol.ProtocolError):
+class ProtocolError(WorkerError, wire.ProtocolError):
     """The worker's reply was malformed (student code may write on the pipe); the worker was killed."""
 
 

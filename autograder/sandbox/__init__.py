@@ -1,9 +1,9 @@
 """The grader's side of the sandbox: starting and talking to a student worker, with isolation and limits.
 
 A `Worker` is a fresh process that runs a submission's code cells and then answers the
-grader's requests ("build class X", "call method m", ...) with plain data (protocol.py).
-Its own code is worker_main.py, run as a standalone script, because the sandbox hides
-the autograder folder from the student. Workers are forked by a *zygote*, a process that
+grader's requests ("build class X", "call method m", ...) with plain data (sandbox_worker.wire).
+Its own code is the package sandbox_worker, which the worker's root holds read-only while
+the autograder folder is hidden from the student. Workers are forked by a *zygote*, a process that
 has imported numpy, matplotlib and torch (or what the assignment needs) once; the
 `Zygotes` object that owns them is made by the command and handed to whoever starts
 workers.

@@ -2,29 +2,20 @@
 
 from __future__ import annotations
 
-import json
-import os
 import signal
+
+from sandbox_worker import wire
 
 from ..errors import WorkerDied
 from . import allowlist, cgroups
 from .limits import GiB, KiB, Limits, MiB
 
-WORKER_CRASHED = 70  # worker_main.py's exit status when its own code fails (EX_SOFTWARE)
+WORKER_CRASHED = wire.WORKER_CRASHED  # the worker's exit status when its own code fails
 
 
 def read_status(fd) -> dict:
     """The status record the worker's init wrote on the status pipe `fd` as it ended ({} if none)."""
-    os.set_blocking(fd, False)
-    try:
-        data = os.read(fd, 4096)
-    except OSError:
-        return {}
-    try:
-        report = json.loads(data.decode().strip() or "{}")
-    except ValueError:
-        return {}
-    return report if isinstance(report, dict) else {}
+    return wire.read_exit_record(fd)
 
 
 def death(report: dict, limits: Limits, oom_kills: int | None = None, *, origin: str | None = None) -> WorkerDied:

@@ -16,7 +16,9 @@ import subprocess
 import time
 from typing import Any
 
-from .. import error_reports, protocol
+from sandbox_worker import wire
+
+from .. import error_reports
 from ..errors import ProtocolError, SandboxError, StudentException, WorkerDied, WorkerError, WorkerTimeout
 from .diagnosis import death, read_status
 
@@ -28,7 +30,7 @@ class Exchange:
         """Send one request and return the decoded value of its reply.
 
         Raises StudentException (the worker stays usable), WorkerTimeout, WorkerDied or
-        ProtocolError (the worker is then dead), protocol.ProtocolError if `op` itself
+        ProtocolError (the worker is then dead), wire.ProtocolError if `op` itself
         cannot be encoded, and ValueError if the worker rejects `op` as malformed.
         """
         if not isinstance(op, dict) or op.get("op") in ("program", "file"):
@@ -70,7 +72,7 @@ class Exchange:
             raise SandboxError("the worker was not started")
 
     def _send(self, message, deadline, what, timeout) -> None:
-        line = memoryview(protocol.dumps(message))  # before writing: a bad request leaves the worker intact
+        line = memoryview(wire.dumps(message))  # before writing: a bad request leaves the worker intact
         fd = self._fds["requests"]
         while line:
             left = deadline - time.monotonic()
@@ -90,8 +92,8 @@ class Exchange:
         scanned = 0
         while (newline := self._buffer.find(b"\n", scanned)) < 0:
             scanned = len(self._buffer)
-            if scanned > protocol.MAX_MESSAGE_BYTES:
-                raise self._malformed(f"a reply longer than {protocol.MAX_MESSAGE_BYTES} bytes")
+            if scanned > wire.MAX_MESSAGE_BYTES:
+                raise self._malformed(f"a reply longer than {wire.MAX_MESSAGE_BYTES} bytes")
             left = deadline - time.monotonic()
             if left <= 0:
                 raise self._timed_out(what, timeout)
@@ -106,8 +108,8 @@ class Exchange:
         line = bytes(self._buffer[:newline])
         del self._buffer[: newline + 1]
         try:
-            return protocol.loads(line)
-        except protocol.ProtocolError as error:
+            return wire.loads(line)
+        except wire.ProtocolError as error:
             raise self._malformed(str(error)) from None
 
     def _result(self, reply, message) -> Any:

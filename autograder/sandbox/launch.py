@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 
+from sandbox_worker import wire
+
 from . import allowlist, cgroups
 from .limits import CLEAN_ENVIRONMENT, Limits
 
@@ -11,7 +13,7 @@ from .limits import CLEAN_ENVIRONMENT, Limits
 def worker_config(*, limits: Limits, isolate: bool, uid: int | None, protected_paths: list[str],
                   preload: tuple[str, ...], seed: int, cpu: int | None, workdir: str,
                   group: cgroups.Group | None = None) -> dict:
-    """What worker_main.py's `run` needs to know (the zygote has protocol.py's source).
+    """What the worker's `run` (sandbox_worker.worker) needs to know.
 
     isolate: whether the worker gets namespaces of its own (and so a root built from the allowlist).
     """
@@ -49,8 +51,7 @@ def pipes() -> tuple[dict[str, int], dict[str, int]]:
 
 def check_file(name, data) -> None:
     """A file for the working folder: a relative path without `..`, and bytes."""
-    parts = name.split("/") if isinstance(name, str) else []
-    if not parts or name.startswith("/") or any(part in ("", ".", "..") for part in parts):
+    if not wire.is_file_name(name):
         raise ValueError(f"a file name must be a relative path without '..', not {name!r}")
     if not isinstance(data, bytes):
         raise TypeError(f"the content of {name} must be bytes")

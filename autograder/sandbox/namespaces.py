@@ -7,14 +7,8 @@ import os
 import subprocess
 import sys
 
-# What the zygote's fork does (worker_main.enter_namespaces), tried once in a throwaway process.
-NAMESPACE_PROBE = """
-import ctypes, os, sys
-flags = 0x00020000 | 0x08000000 | 0x20000000 | 0x40000000  # CLONE_NEWNS, NEWIPC, NEWPID, NEWNET
-libc = ctypes.CDLL(None, use_errno=True)
-if libc.unshare(flags) != 0:
-    sys.exit(f"unshare: {os.strerror(ctypes.get_errno())}")
-"""
+# What the zygote's fork does (sandbox_worker.namespaces), tried once in a throwaway process.
+NAMESPACE_PROBE = [sys.executable, "-I", "-B", "-m", "sandbox_worker", "--probe"]
 
 
 @functools.cache
@@ -22,7 +16,7 @@ def namespace_problem() -> str | None:
     """Why the worker cannot have namespaces here, or None when it can (checked once per process)."""
     if os.geteuid() != 0:
         return "the grader is not running as root"
-    probe = subprocess.run([sys.executable, "-I", "-c", NAMESPACE_PROBE], capture_output=True, text=True, timeout=30)
+    probe = subprocess.run(NAMESPACE_PROBE, capture_output=True, text=True, timeout=30)
     if probe.returncode != 0:
         return f"new namespaces are refused here ({probe.stderr.strip()[-200:]})"
     return None

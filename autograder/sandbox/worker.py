@@ -32,7 +32,7 @@ from .paths import closed_to_others, default_protected_paths, needed_paths, reso
 from .process import WorkerProcess
 from .zygotes import Zygotes
 
-FILE_CHUNK_BYTES = 2 * MiB  # base64 makes it 2.7 MB: well under protocol.MAX_MESSAGE_BYTES
+FILE_CHUNK_BYTES = 2 * MiB  # base64 makes it 2.7 MB: well under wire.MAX_MESSAGE_BYTES
 
 
 @dataclasses.dataclass(frozen=True)
@@ -166,7 +166,7 @@ class Worker(Exchange):
                       "resource limits only, the protected folders are not hidden", SandboxWarning, stacklevel=3)
 
     def _config(self, workdir, group: cgroups.Group | None = None) -> dict:
-        """What worker_main.py's `run` needs to know (see launch.worker_config)."""
+        """What the worker's `run` needs to know (see launch.worker_config)."""
         return worker_config(limits=self.limits, isolate=self._namespace_problem is None, uid=self.uid,
                              protected_paths=self.protected_paths, preload=self.preload, seed=self.seed,
                              cpu=self.cpu, workdir=workdir, group=group)

@@ -32,8 +32,6 @@ from ..errors import SandboxError
 from .limits import CLEAN_ENVIRONMENT, PRELOAD
 from .uids import Uids
 
-WORKER_SCRIPT = Path(__file__).parent.with_name("worker_main.py")
-PROTOCOL_SCRIPT = Path(__file__).parent.with_name("protocol.py")
 
 
 class Spawned:
@@ -68,7 +66,7 @@ class Spawned:
 
 
 class Zygote:
-    """The process that forks every worker (worker_main.py's `serve_zygote`): it has
+    """The process that forks every worker (sandbox_worker.zygote's `serve_zygote`): it has
     imported the libraries in `preload` once, so a new worker costs a fork, not a fresh
     interpreter and its imports. It runs only the worker script's own code, never a student's.
 
@@ -82,10 +80,10 @@ class Zygote:
         theirs = [far.fileno() for _, far in pairs]
         self.preload = preload
         self.home = tempfile.mkdtemp(prefix="sandbox-zygote-")  # matplotlib's settings and font cache
-        settings = {"fds": theirs, "preload": list(preload), "protocol_source": PROTOCOL_SCRIPT.read_text()}
+        settings = {"fds": theirs, "preload": list(preload)}
         try:
             self.popen = subprocess.Popen(
-                [sys.executable, "-I", "-B", "-c", WORKER_SCRIPT.read_text(), "--zygote", json.dumps(settings)],
+                [sys.executable, "-I", "-B", "-m", "sandbox_worker", "--zygote", json.dumps(settings)],
                 stdin=subprocess.DEVNULL, pass_fds=theirs, cwd="/", start_new_session=True,
                 env={**CLEAN_ENVIRONMENT, "HOME": self.home, "TMPDIR": self.home})
         finally:
@@ -102,7 +100,7 @@ class Zygote:
         return self.owner == os.getpid() and not select.select([self.pidfd], [], [], 0)[0]
 
     def spawn(self, config: dict, environment: dict, fds: dict[str, int]) -> Spawned:
-        """Fork a worker that runs worker_main.run(config) with `fds` as its pipes."""
+        """Fork a worker that runs sandbox_worker.worker.run(config) with `fds` as its pipes."""
         message = json.dumps({"config": config, "environment": environment}).encode()
         with self.lock:
             try:
