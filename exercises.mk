@@ -14,7 +14,7 @@ ASSIGNMENTS := $(sort $(patsubst solutions/%/,%,$(wildcard solutions/*/)))
 
 .PHONY: exercises  # a target, though a folder of that name exists
 exercises: $(STAMP)  ## Strip outputs from solutions/ and regenerate exercises/ from it (nbgrader)
-	$(BIN)/python -m autograder.notebook --strip $(wildcard $(ASSIGNMENTS:%=solutions/%/*.ipynb))
+	$(BIN)/python -m autograder.strip_outputs $(wildcard $(ASSIGNMENTS:%=solutions/%/*.ipynb))
 	@set -e; for assignment in $(ASSIGNMENTS); do \
 		echo "nbgrader generate_assignment $$assignment"; \
 		PATH="$(abspath $(BIN)):$$PATH" $(BIN)/nbgrader generate_assignment "$$assignment" \

@@ -16,7 +16,8 @@ import nbformat
 import pytest
 
 from autograder import config, markers
-from autograder.notebook import build_program, load_assignment, strip_notebook
+from autograder.notebook import build_program, load_assignment
+from autograder.strip_outputs import strip_notebook
 from rlcourse import FlakyTramMDP
 
 ASSIGNMENTS = sorted(p.name for p in config.SOLUTIONS_DIR.iterdir() if p.is_dir())

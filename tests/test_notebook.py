@@ -17,7 +17,6 @@ from autograder.notebook import (
     build_program,
     load_assignment,
     strip_ipython,
-    strip_notebook,
 )
 from autograder.nbgrader_metadata import grade_id_of
 from rlcourse import FlakyTramMDP, simulate, value_iteration
@@ -443,23 +442,6 @@ def test_non_python_cell_magic_cell_is_left_out_with_a_note(assignment, tmp_path
     program = build_program(assignment, write(tmp_path, nb))
     assert not any("echo hi" in cell for cell in program.cells)
     assert any("cell magic '%%bash'" in note for note in program.notes)
-
-
-# --- stored notebooks ------------------------------------------------------------------------
-
-def test_strip_notebook_removes_what_running_adds(tmp_path):
-    """Outputs, execution counts, timing metadata and language details go; nbgrader metadata stays."""
-    nb = nbformat.read(SOURCE, as_version=4)
-    for n, cell in enumerate(nb.cells):
-        if cell.cell_type == "code":
-            cell.execution_count = n
-            cell.outputs = [nbformat.v4.new_output("stream", name="stdout", text="hi\n")]
-            cell.metadata["execution"] = {"iopub.status.idle": "2026-01-01T00:00:00Z"}
-    nb.metadata["language_info"] = {"name": "python", "version": "3.11.7", "mimetype": "text/x-python"}
-    path = write(tmp_path, nb, "run.ipynb")
-    assert strip_notebook(path) is True
-    assert path.read_bytes() == SOURCE.read_bytes()
-    assert strip_notebook(path) is False
 
 
 # --- the reference agents -----------------------------------------------------------------------
