@@ -9,9 +9,9 @@ Every part judges behaviour, never one implementation:
   semi-gradient SGD step worked out here from the parameters before the step (from the
   constructor's initialisation, which must be the reference's, and from parameters the
   test writes), and the Q-values at the end;
-- `learning`: the agent in two towns with the same states and actions but other fares,
-  against the reference agent, and its greedy action against each town's pi* where
-  the towns' pi* differ.
+- `learning` (ps2_learning.py): the agent in two towns with the same states and actions
+  but other fares, against the reference agent, and its greedy action against each
+  town's pi* where the towns' pi* differ.
 
 The first two parts build their agents for a town with more locations than the
 notebook's `mdp` (ps2_model.py), so an agent that reads that MDP shows it. The agent's
@@ -23,11 +23,10 @@ str too) that holds a valid action's name.
 from __future__ import annotations
 
 import random
-import statistics
 
-from rlcourse import FlakyTramMDP, value_iteration
+from rlcourse import FlakyTramMDP
 
-from ..replies import ANYTHING, FINITE_NUMBER, one_of, valid_action
+from ..replies import ANYTHING, FINITE_NUMBER, valid_action
 from ..session import Agent, Session
 from .common import (
     Failed,
@@ -38,12 +37,13 @@ from .common import (
     expect_frequency,
     expect_same_seed_alike,
     scripted_rollout,
-    simulate_remote,
     state_action_pairs,
     tram_action_table,
 )
+from . import ps2_learning as learning
 from .ps2_model import (
     ACTION_NAMES,
+    AN_ACTION,
     FLOAT32_TOLERANCE,
     describe_pair,
     expected_step,
@@ -57,10 +57,6 @@ from .ps2_model import (
     same_parameters,
     town,
 )
-
-# pi(state) is an action's name; whether it is the right, valid one is the part's to judge.
-AN_ACTION = one_of(ACTION_NAMES, f"an action, one of {ACTION_NAMES!r}")
-
 
 def read_parameters(agent: Agent, mdp: FlakyTramMDP) -> tuple[list[float], float]:
     return parameters(agent.call("get_parameters", returns=parameters_reply(mdp)))
@@ -253,92 +249,8 @@ def check_update(student: Session, reference: Session, rng: random.Random) -> No
                    f"after the script, q_value{pair} returned {value!r}, but the model's parameters give {want:.6g}")
 
 
-# --- learning in two towns -----------------------------------------------------------
-
-# The course's tram, and a town with the same states and actions where walking costs 2
-# and the tram 1: there pi*(1) is the tram (in the course's tram it is walking), and
-# every trial starts in 1. An agent whose choices do not depend on the rewards it is fed
-# (a fixed controller, a hard-coded pi*) has the same greedy policy in both towns, so it
-# fails the policy check in at least one: its miss rate is 0.
-COURSE_TRAM = "the course's tram"
-SWAPPED_FARES = "a town where walking costs 2 and the tram 1"
-TOWNS = {
-    COURSE_TRAM: FlakyTramMDP(num_locs=6, failure_prob=0.1),
-    SWAPPED_FARES: FlakyTramMDP(num_locs=6, failure_prob=0.1, walk_cost=2.0, tram_cost=1.0),
-}
-# The states where the towns' pi* differ (state 1); the policy is checked there.
-WHERE_TOWNS_DIFFER = sorted(s for s, a in value_iteration(TOWNS[COURSE_TRAM]).policy.items()
-                            if value_iteration(TOWNS[SWAPPED_FARES]).policy[s] != a)
-LEARNING_TRIALS = 150
-# In each town the mean utility of the last half of the trials may fall below the
-# reference's by this much. Student and reference see the same environment seed and the
-# same agent seed; a correct agent that draws its random numbers differently behaves like
-# the reference with another agent seed. Measured in-process with the solution's classes
-# over 850 pairs of reference runs per town, each pair with one environment seed and two
-# agent seeds: the gap had a standard deviation of 0.134 in the course's tram (largest
-# 0.64) and 0.317 in the other town (largest 1.08; its tram is cheap and fails, so its
-# utilities vary more). The tolerances are 7.5 and 6.3 standard deviations (the course's
-# tail is heavier than a normal one, so it gets more): a correct agent is refused less
-# than once in 1e9 per town by the normal tail, and neither came near in the 850 pairs.
-# The greedy action at 1 was that town's pi*(1) in all 1700 runs per town; in 600 runs
-# per town where its margin was recorded (how far Q(1, pi*(1)) is above the other
-# action's), it was at least 0.71 in the course's tram (mean 1.00, standard deviation
-# 0.089) and 0.48 in the other town (mean 0.92, standard deviation 0.078): more than 11
-# standard deviations from a wrong choice. (At 2 and 3, where the towns' pi* agree, the
-# margin fell below 0 once in 1100 runs: the policy there is not checked.)
-LEARNING_TOLERANCE = {COURSE_TRAM: 1.0, SWAPPED_FARES: 2.0}
-# After the trials, get_action at 1 must still be epsilon-greedy with epsilon 0.4: it
-# chooses the greedy action in 1000 calls as often as probability 0.8 allows (false alarm
-# 1e-8 per town, exact binomial tails). Against a learner that stops exploring (it always
-# chooses the greedy action) the miss rate is 0 (1000 is above the bound 869); against one
-# that explores half as often (probability 0.9) it is 9.7e-4 per town, 9e-7 for both.
-
-
-def late_utility(session: Session, mdp: FlakyTramMDP, settings: dict, simulation_seed: int):
-    """The agent's mean utility over the last half of LEARNING_TRIALS trials in `mdp`, and the agent."""
-    agent = session.new("ParameterizedQLearning", **settings)
-    run = simulate_remote(agent, mdp, LEARNING_TRIALS, simulation_seed, what="ParameterizedQLearning")
-    return statistics.fmean(run.utilities[LEARNING_TRIALS // 2:]), agent
-
-
-def check_learning(student: Session, reference: Session, rng: random.Random) -> None:
-    """With epsilon 0.4 and learning rate 0.1, in each of two towns (the course's tram and
-    one with other fares), the agent earns as much as the reference in the second half of
-    the trials, its greedy policy is that town's pi* where the towns' pi* differ, and it
-    still explores there as epsilon-greedy does."""
-    for where, mdp in TOWNS.items():
-        optimal = value_iteration(mdp)
-        settings = dict(actions=tram_action_table(mdp), num_states=len(mdp.states()), discount=1.0, epsilon=0.4,
-                        learning_rate=0.1, seed=rng.randrange(2**31))
-        simulation_seed = rng.randrange(2**31)
-        theirs = reference.memo(("learning", repr(mdp), settings["seed"], simulation_seed),
-                                lambda: late_utility(reference, mdp, settings, simulation_seed)[0])
-        mine, agent = late_utility(student, mdp, settings, simulation_seed)
-        tolerance = LEARNING_TOLERANCE[where]
-        expect(mine >= theirs - tolerance, (
-            f"ParameterizedQLearning with epsilon 0.4 and learning rate 0.1 earned a mean utility of {mine:.3f} over "
-            f"trials {LEARNING_TRIALS // 2 + 1}-{LEARNING_TRIALS} in {where}; the reference earns {theirs:.3f} "
-            f"(V*(1) = {optimal.values[1]:.3f}); more than {tolerance} below it means the agent is not "
-            "learning"))
-        chosen = agent.calls("pi", [(s,) for s in WHERE_TOWNS_DIFFER], returns=AN_ACTION)
-        greedy = {s: str(a) for s, a in zip(WHERE_TOWNS_DIFFER, chosen, strict=True)}
-        best = {s: optimal.policy[s] for s in WHERE_TOWNS_DIFFER}
-        expect(greedy == best,
-               f"after {LEARNING_TRIALS} trials in {where} the greedy policy of your ParameterizedQLearning is "
-               f"{greedy} where the towns differ; that town's pi* is {best} there (an agent learns the best policy "
-               "from the rewards it gets, and the best policy differs between towns)")
-        for state, action in greedy.items():
-            explored = agent.calls("get_action", [(state,)] * FREQUENCY_CALLS, returns=valid_action(mdp.actions(state)))
-            p = 1 - 0.4 + 0.4 / len(mdp.actions(state))
-            expect_frequency(explored, FREQUENCY_CALLS, action, p, lambda count, lo, hi: (
-                f"after {LEARNING_TRIALS} trials in {where}, get_action({state}) chose the greedy action {action!r} "
-                f"{count} times in {FREQUENCY_CALLS} calls; a ParameterizedQLearning built with epsilon 0.4 still "
-                f"explores while it learns and chooses it with probability {p:g}, so between {lo} and {hi} times is "
-                "expected"))
-
-
 PARTS = {
     "epsilon_greedy": Part(check_epsilon_greedy, needs=("EpsilonGreedyQ",)),
     "update": Part(check_update, needs=("ParameterizedQLearning",)),
-    "learning": Part(check_learning, needs=("ParameterizedQLearning",), seconds=60.0),
+    "learning": Part(learning.check_learning, needs=("ParameterizedQLearning",), seconds=60.0),
 }

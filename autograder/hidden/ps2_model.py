@@ -14,10 +14,12 @@ import random
 
 from rlcourse import FlakyTramMDP
 
-from ..replies import FINITE_NUMBER, Returns, list_of, record
+from ..replies import FINITE_NUMBER, Returns, list_of, one_of, record
 from .common import close
 
 ACTION_NAMES = ("walk", "tram")
+# pi(state) is an action's name; whether it is the right, valid one is the part's to judge.
+AN_ACTION = one_of(ACTION_NAMES, f"an action, one of {ACTION_NAMES!r}")
 # The notebook's own MDP (its global `mdp`), which no agent may read.
 NOTEBOOK_MDP = FlakyTramMDP(num_locs=6, failure_prob=0.1)
 # The towns epsilon_greedy and update build their agents for. With 8 locations or more
