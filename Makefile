@@ -9,7 +9,7 @@ BOOK_FLAGS := --config _config.yml --toc _toc.yml -W -n --keep-going
 
 include exercises.mk
 
-.PHONY: help book test venv student-bundle clean
+.PHONY: help book test lint format venv student-bundle clean
 
 help:  ## List the targets
 	@grep -hE '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -36,8 +36,17 @@ _build/.inputs-stamp: $(wildcard rlcourse/*.py book/*.py solutions/*/*.ipynb)
 	mkdir -p _build && touch $@
 
 # Two processes, one per core; the tests that share _build (book, browser) stay in one.
-test: $(STAMP)  ## Run the whole test suite (it includes a book build and a browser test)
+test: $(STAMP) lint  ## Check the code's form, then run the whole test suite (it includes a book build and a browser test)
 	$(BIN)/python -m pytest -n 2 --dist loadgroup
+
+# ruff's settings are in pyproject.toml: 120 columns, pycodestyle, pyflakes, import order.
+lint: $(STAMP)  ## Check that the code is formatted and passes the linter (ruff); `make format` mends most of it
+	$(BIN)/ruff format --check --quiet .
+	$(BIN)/ruff check --quiet .
+
+format: $(STAMP)  ## Format the code and sort its imports (ruff), in place
+	$(BIN)/ruff format --quiet .
+	$(BIN)/ruff check --fix --quiet .
 
 student-bundle: $(STAMP)  ## Zip what a student receives (exercises, rlcourse, requirements) into _build/student-bundle.zip
 	$(BIN)/python -m autograder bundle --output _build/student-bundle.zip

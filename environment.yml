@@ -130,6 +130,7 @@ dependencies:
       - rfc3986-validator==0.1.1
       - rfc3987-syntax==1.1.0
       - rpds-py==2026.9.1
+      - ruff==0.17.7
       - Send2Trash==2.2.0
       - six==1.17.0
       - snowballstemmer==3.1.1
