@@ -18,16 +18,12 @@ import shutil
 import sys
 from pathlib import Path
 
-# jsonschema (imported by nbformat and nbgrader) compiles a grammar for IRIs at import
-# when the optional rfc3987_syntax is installed: a second of this command's start-up, for
-# a string format that neither the notebook nor any other schema here checks.
+# Keeps jsonschema from compiling an unused grammar (autograder/DESIGN.md, "The command's start-up").
 sys.modules.setdefault("rfc3987_syntax", None)
 
 from tqdm import tqdm
 
-# Only light modules here: the grader (nbformat, and torch for the later assignments) and
-# the gradebook (nbgrader) take seconds to import, so `grade` imports the grader once its
-# zygotes are importing theirs, and the gradebook once its grading processes are forked.
+# Light modules only; the grader and the gradebook come later (autograder/DESIGN.md, "The command's start-up").
 from . import bounds, config, export, feedback, reports
 from .results import report_json
 from .sandbox import Zygotes
@@ -272,9 +268,9 @@ def write_bundle(args) -> int:
 
 
 def leave(status: int) -> None:
-    """End the command now: everything is written and every process of the grader has
-    ended, so the interpreter's own tear-down (freeing torch's and nbgrader's modules, up
-    to a second and a half) is skipped; `grade` has closed its zygotes by now."""
+    """End the command with `status` now, without the interpreter's tear-down: output is
+    flushed, and every file and process of the command is closed by the time `main` returns."""
+    # Why the tear-down is skipped: autograder/DESIGN.md, "The command's start-up".
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(status)

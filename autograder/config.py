@@ -24,7 +24,8 @@ ASSIGNMENTS = {
 
 # What a worker imports before the student's code runs (so that the import time is not
 # the student's): its zygote imports these once, and every worker forked from it has
-# them. The first assignment works with tables and needs no torch, a second of imports.
+# them. The first assignment works with tables and needs no torch (autograder/DESIGN.md,
+# "A zygote forks the workers").
 TABLES_PRELOAD = ("numpy", "matplotlib.pyplot", "rlcourse")
 TORCH_PRELOAD = ("numpy", "torch", "matplotlib.pyplot", "rlcourse")
 WORKER_PRELOAD = {

@@ -164,13 +164,12 @@ def record(
 class Recorder:
     """Records many students of one notebook on one connection: `record` for each.
 
-    Opening nbgrader's Gradebook checks every table, and a new connection compiles every
-    query again, which made up most of the 50 ms that recording one student took; a
-    grading run opens the gradebook once and records each student as it is graded, each
-    in a transaction of its own (see `record`, which this is for many students). The
-    notebook's cells are read once, and each student's rows are written with a few
-    plain statements on nbgrader's tables rather than through its ORM objects, whose
-    bookkeeping took most of the 20 ms a student still cost.
+    The gradebook is opened on the first `record` and kept until `close`; each student is
+    written as it is graded, in a transaction of its own, with the rows and the guarantees
+    of the module's `record` (which is this for one student). The notebook's cells are
+    read once; each student's rows are written with plain statements on nbgrader's
+    tables, not through its ORM objects (why: autograder/DESIGN.md, "The gradebook's
+    Recorder").
     """
 
     def __init__(self, db_url: str, *, assignment: str, notebook: str, source: Path,

@@ -1,8 +1,8 @@
 """Grading several submissions at once: `--workers N` runs N grading processes.
 
 Processes, not threads: a hidden test runs in the grader (the environment of every
-rollout, the comparisons, the encoding of every request), so grading threads would take
-turns on one interpreter lock and, on a two-core machine, grade no faster than one. Each
+rollout, the comparisons, the encoding of every request), and grading threads would take
+turns on one interpreter lock (autograder/DESIGN.md, "Processes, not threads"). Each
 grading process has its own interpreter and its own CPU, shared with the workers it
 talks to (see `Grader`'s `cpu`).
 

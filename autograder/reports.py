@@ -49,9 +49,8 @@ def update(course_dir: Path, assignment: str, results: list[StudentResult]) -> N
 def dumps(report: dict) -> str:
     """The report as JSON with one student per line.
 
-    The file is written again after every student: indented JSON (Python's own encoder,
-    not its C one) made that a few seconds of the command's time for a class of 300,
-    taken from the grading processes' CPUs.
+    The file is written again after every student; one line per student keeps it to
+    json's C encoder (autograder/DESIGN.md, "The report, one student per line").
     """
     students = ",\n".join(f"  {json.dumps(student_id)}: {json.dumps(entry)}"
                           for student_id, entry in report["students"].items())

@@ -19,9 +19,9 @@ __all__ = [
 ]
 
 
-# The features are torch tensors, and torch takes a second or more to import: it is
-# imported when a feature function is first asked for, so code that works with tables
-# only (the first assignment, the grader's tabular tests) never waits for it.
+# The features are torch tensors, and torch is a large import: it is imported when a
+# feature function is first asked for, so code that works with tables only (the first
+# assignment, the grader's tabular tests) never loads it.
 _FEATURES = ("one_hot", "state_indicator", "state_action_indicator")
 
 
