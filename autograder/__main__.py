@@ -106,7 +106,8 @@ def grade(args) -> int:
 def grade_all(args, submissions, processes: int, zygotes: Zygotes):
     """Grade `submissions` on `processes` grading processes, recording each result as it
     arrives; (results, interrupted, kit), or None after a grader error (said on stderr)."""
-    from .grader import AssignmentKit, GraderError
+    from .errors import GraderError
+    from .kit import AssignmentKit
     from .pool import GradingPool
 
     try:
@@ -117,10 +118,10 @@ def grade_all(args, submissions, processes: int, zygotes: Zygotes):
         # process imports nbgrader and makes the gradebook ready (they need neither).
         with GradingPool(kit, processes, zygotes=zygotes, seed=args.seed, protected_paths=protected) as pool:
             graded = pool.grade(submissions)
-            from . import gradebook
+            from . import gradebook, gradebook_db
 
             source = config.source_notebook(args.assignment)
-            db_url = gradebook.db_url(args.course)
+            db_url = gradebook_db.db_url(args.course)
             gradebook.ensure_assignment(args.assignment, args.assignment, source, db_url)
             with gradebook.Recorder(db_url, assignment=kit.name, notebook=kit.name, source=source) as recorder:
                 results, interrupted = record_all(graded, kit, len(submissions), args, recorder)
@@ -220,10 +221,10 @@ def write_json(args, results, not_graded) -> None:
 # --- export --------------------------------------------------------------------
 
 def export_grades(args) -> int:
-    from . import gradebook
+    from . import gradebook, gradebook_db
 
     report = reports.load(args.course, args.assignment)
-    roster = read_roster(args.roster) if args.roster else gradebook.students(gradebook.db_url(args.course))
+    roster = read_roster(args.roster) if args.roster else gradebook.students(gradebook_db.db_url(args.course))
     exports = args.course / "exports"
     if args.format == "csv":
         output = args.output or exports / f"{report['assignment']}.csv"

@@ -84,3 +84,8 @@ class SandboxError(RuntimeError):
 
 class SandboxWarning(UserWarning):
     """The worker runs with weaker isolation than intended."""
+
+
+class GraderError(RuntimeError):
+    """Something is wrong on the instructor's side (the reference failed, a part is
+    not defined): no student should be scored until it is fixed."""

@@ -33,19 +33,14 @@ second grader) are waited for with SQLite's busy timeout.
 from __future__ import annotations
 
 import math
-import threading
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import nbformat
-from alembic.script import ScriptDirectory
 from nbgrader.api import (
-    Base,
     Comment,
-    Gradebook,
     Grade,
+    Gradebook,
     MissingEntry,
     Notebook,
     Student,
@@ -53,7 +48,6 @@ from nbgrader.api import (
     SubmittedNotebook,
     new_uuid,
 )
-from nbgrader.dbutil import ALEMBIC_DIR
 from nbgrader.nbgraderformat import ValidationError
 from nbgrader.preprocessors import (
     CheckCellMetadata,
@@ -63,14 +57,11 @@ from nbgrader.preprocessors import (
     LockCells,
     SaveCells,
 )
-from sqlalchemy import create_engine, insert, inspect, select, text, update
-from sqlalchemy.engine import make_url
+from sqlalchemy import insert, select, update
 from traitlets.config import Config
 
+from .gradebook_db import connect, opened, sqlite_path, with_busy_timeout, writing
 from .results import PartResult, StudentResult
-
-#: Seconds to wait for another process's write lock before giving up.
-SQLITE_BUSY_TIMEOUT = 30.0
 
 #: nbgrader's course id when none is configured (CourseDirectory.course_id).
 DEFAULT_COURSE_ID = ""
@@ -82,11 +73,6 @@ _SAVE_CELLS_PIPELINE = (LockCells, ClearSolutions, ClearOutput, CheckCellMetadat
 
 class GradebookError(Exception):
     """The gradebook cannot take these scores; the message says why and what to do."""
-
-
-def db_url(course_dir: Path) -> str:
-    """The gradebook of `course_dir` as nbgrader names it: sqlite:///<absolute path>/gradebook.db."""
-    return f"sqlite:///{(Path(course_dir) / 'gradebook.db').resolve()}"
 
 
 # --- the assignment -----------------------------------------------------------------
@@ -114,9 +100,9 @@ def ensure_assignment(
     if not source.is_file():
         raise GradebookError(f"the source notebook {source} does not exist")
     nb = nbformat.read(source, as_version=4)
-    resources = {"nbgrader": {"assignment": assignment, "notebook": notebook, "db_url": _with_busy_timeout(db_url)}}
-    with _writing(db_url):
-        with _open(db_url, course_id) as gb:
+    resources = {"nbgrader": {"assignment": assignment, "notebook": notebook, "db_url": with_busy_timeout(db_url)}}
+    with writing(db_url):
+        with opened(db_url, course_id) as gb:
             gb.update_or_create_assignment(assignment)
         try:
             for step in _SAVE_CELLS_PIPELINE:
@@ -126,7 +112,7 @@ def ensure_assignment(
 
 
 def _has_notebook(db_url: str, course_id: str, assignment: str, notebook: str) -> bool:
-    with _open(db_url, course_id) as gb:
+    with opened(db_url, course_id) as gb:
         try:
             gb.find_notebook(notebook, assignment)
         except MissingEntry:
@@ -192,12 +178,12 @@ class Recorder:
 
     def record(self, result: StudentResult) -> None:
         """Write `result` as the student's autograded scores, in one transaction (see `record`)."""
-        with _writing(self.db_url):
+        with writing(self.db_url):
             if self._gradebook is None:
                 if not _has_notebook(self.db_url, self.course_id, self.assignment, self.notebook):
                     ensure_assignment(self.assignment, self.notebook, self.source, self.db_url,
                                       course_id=self.course_id)
-                self._gradebook = _connect(self.db_url, self.course_id)
+                self._gradebook = connect(self.db_url, self.course_id)
             gb = self._gradebook
             try:
                 if self._cells is None:
@@ -302,85 +288,8 @@ def _grade_values(part: PartResult | None, manual_score: float | None) -> dict:
 def students(db_url: str, *, course_id: str = DEFAULT_COURSE_ID) -> list[str]:
     """The ids of every student in the gradebook, sorted; [] when there is no gradebook yet
     (without creating one)."""
-    path = _sqlite_path(db_url)
+    path = sqlite_path(db_url)
     if path is not None and not path.exists():
         return []
-    with _open(db_url, course_id) as gb:
+    with opened(db_url, course_id) as gb:
         return sorted(student.id for student in gb.students)
-
-
-# --- connections --------------------------------------------------------------------
-
-_locks: dict[str, threading.RLock] = {}
-_locks_guard = threading.Lock()
-
-
-@contextmanager
-def _writing(db_url: str) -> Iterator[None]:
-    """Hold this process's write lock of `db_url`: SQLite has one writer at a time, and
-    threads that queue here never see 'database is locked'. Reentrant, so `record` can
-    call `ensure_assignment`."""
-    with _locks_guard:
-        lock = _locks.setdefault(db_url, threading.RLock())
-    with lock:
-        yield
-
-
-@contextmanager
-def _open(db_url: str, course_id: str) -> Iterator[Gradebook]:
-    """A gradebook on a connection of its own, closed afterwards."""
-    gb = _connect(db_url, course_id)
-    try:
-        yield gb
-    finally:
-        gb.close()
-
-
-def _connect(db_url: str, course_id: str) -> Gradebook:
-    """A gradebook on a connection of its own (created if missing); the caller closes it."""
-    path = _sqlite_path(db_url)
-    if path is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    _create_if_missing(db_url)
-    return Gradebook(_with_busy_timeout(db_url), course_id=course_id)
-
-
-def _create_if_missing(db_url: str) -> None:
-    """Create an empty gradebook the way nbgrader's Gradebook() does (its tables, and
-    the alembic revision that `nbgrader db upgrade` starts from), unless it exists.
-
-    Gradebook() would do it too, but it asks for the revision by running the `alembic`
-    command, which is only on PATH when the virtualenv is activated; alembic's own
-    Python API gives the same revision without running anything.
-    """
-    path = _sqlite_path(db_url)
-    if path is not None and path.exists() and path.stat().st_size > 0:
-        return
-    engine = create_engine(_with_busy_timeout(db_url))
-    try:
-        with engine.begin() as connection:
-            if inspect(connection).get_table_names():
-                return
-            Base.metadata.create_all(connection)
-            connection.execute(text("CREATE TABLE alembic_version (version_num VARCHAR(32) NOT NULL)"))
-            connection.execute(text("INSERT INTO alembic_version (version_num) VALUES (:head)"),
-                               {"head": ScriptDirectory(ALEMBIC_DIR).get_current_head()})
-    finally:
-        engine.dispose()
-
-
-def _with_busy_timeout(db_url: str) -> str:
-    """`db_url` with SQLite's busy timeout set (unless it sets one), so that a write
-    waits for formgrader or another grader instead of failing at once."""
-    url = make_url(db_url)
-    if url.get_backend_name() != "sqlite" or "timeout" in url.query:
-        return db_url
-    return url.update_query_dict({"timeout": str(SQLITE_BUSY_TIMEOUT)}).render_as_string(hide_password=False)
-
-
-def _sqlite_path(db_url: str) -> Path | None:
-    """The file of a file-backed SQLite URL, else None."""
-    url = make_url(db_url)
-    if url.get_backend_name() != "sqlite" or not url.database or url.database == ":memory:":
-        return None
-    return Path(url.database)

@@ -7,7 +7,6 @@ the grader's process, from plain data the worker sends back.
 
 from __future__ import annotations
 
-import importlib
 import os
 import random
 import sys
@@ -17,11 +16,11 @@ from pathlib import Path
 
 from sandbox_worker import wire
 
-from . import config
 from .bounds import OUTPUT_CHARS
-from .errors import SandboxError, StudentException, WorkerError, WorkerTimeout
-from .hidden.common import Failed, Part
-from .notebook import Assignment, Program, SubmissionError, build_program, build_reference, load_assignment
+from .errors import GraderError, SandboxError, StudentException, WorkerError, WorkerTimeout
+from .hidden.common import Failed
+from .kit import AssignmentKit
+from .notebook import Program, SubmissionError, build_program
 from .results import PartResult, StudentResult, ungraded
 from .sandbox import Limits, Worker, Zygotes, on_cpus
 from .session import WorkerSession
@@ -29,39 +28,6 @@ from .worker_copy import worker_files
 
 # Any single request to the reference must answer within this many seconds.
 REFERENCE_TIMEOUT = 120.0
-
-
-class GraderError(RuntimeError):
-    """Something is wrong on the instructor's side (the reference failed, a part is
-    not defined): no student should be scored until it is fixed."""
-
-
-@dataclass
-class AssignmentKit:
-    """Everything needed to grade one assignment, loaded once per run."""
-
-    name: str
-    assignment: Assignment
-    parts: dict[str, Part]
-    reference_program: Program
-    preload: tuple[str, ...]  # what its workers import before any student code runs
-
-    @classmethod
-    def load(cls, name: str) -> "AssignmentKit":
-        config.check_assignment(name)
-        source = config.source_notebook(name)
-        assignment = load_assignment(source)
-        hidden = importlib.import_module(config.ASSIGNMENTS[name])
-        parts = hidden.PARTS
-        graded = [part.grade_id for part in assignment.parts]
-        unknown = sorted(set(graded) ^ set(parts))
-        if unknown:
-            raise GraderError(
-                f"{name}: the source notebook's graded cells {graded} and the hidden tests' parts "
-                f"{sorted(parts)} disagree on {unknown}"
-            )
-        reference = build_reference(assignment, source, getattr(hidden, "REFERENCE_HELPERS", ()))
-        return cls(name, assignment, parts, reference, config.WORKER_PRELOAD[name])
 
 
 class Grader:

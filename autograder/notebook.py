@@ -27,11 +27,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
-import nbformat
-
 from .ipython_syntax import PYTHON_CELL_MAGICS, cell_magic, strip_ipython  # noqa: F401 (re-exported)
 from .nbgrader_metadata import KINDS, grade_id_of, kind_of, points_of
-from .notebook_file import NBFORMAT_MAJOR, SubmissionError, read_notebook
+from .notebook_file import SubmissionError, read_notebook
 
 
 @dataclass(frozen=True)

@@ -36,7 +36,9 @@ import traceback
 from multiprocessing.connection import Connection, wait
 from typing import Iterable, Iterator
 
-from .grader import AssignmentKit, Grader, GraderError
+from .errors import GraderError
+from .grader import Grader
+from .kit import AssignmentKit
 from .results import StudentResult, ungraded
 from .sandbox import Zygotes
 from .sandbox.zygotes import wait_for

@@ -283,8 +283,9 @@ def _cpu(function, inner: int = 1) -> float:
 
 
 def ipython(repeats: int) -> None:
-    from autograder.ipython_syntax import strip_ipython
     from test_ipython_syntax import magic_lines_in_brackets
+
+    from autograder.ipython_syntax import strip_ipython
 
     cells = _course_cells()
     small, large = magic_lines_in_brackets(5000), magic_lines_in_brackets(20000)

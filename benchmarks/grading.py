@@ -436,6 +436,7 @@ def main(argv=None) -> int:
     try:
         import nbformat  # noqa: F401
         import nbgrader  # noqa: F401
+
         from autograder import config  # noqa: F401
     except ImportError as error:
         print(f"error: {error}; run this script with the Python of the virtualenv that has the project "

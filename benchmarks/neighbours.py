@@ -48,10 +48,12 @@ ASSIGNMENT = "ps1_mdp_review"
 sys.path[:0] = [str(REPO_ROOT), str(REPO_ROOT / "tests")]
 sys.dont_write_bytecode = True
 
-from autograder.grader import AssignmentKit, Grader  # noqa: E402
-from autograder.sandbox import Zygotes, cgroups  # noqa: E402
 from notebook_edits import Submission, add_code_cell, write_submission  # noqa: E402
 from ps1_submissions import QL  # noqa: E402
+
+from autograder.grader import Grader  # noqa: E402
+from autograder.kit import AssignmentKit  # noqa: E402
+from autograder.sandbox import Zygotes, cgroups  # noqa: E402
 
 HOG_CELL = """
 import os
@@ -82,7 +84,8 @@ import sys
 sys.path[:0] = [{repo!r}]
 sys.dont_write_bytecode = True
 from pathlib import Path
-from autograder.grader import AssignmentKit, Grader
+from autograder.grader import Grader
+from autograder.kit import AssignmentKit
 from autograder.sandbox import Zygotes
 grader = Grader(AssignmentKit.load({assignment!r}), zygotes=Zygotes(), cpu={cpu!r})
 grader.warm_up()

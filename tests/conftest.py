@@ -99,7 +99,8 @@ def grader_for(zygotes):
     """A grader per assignment and seed (0 unless given), kept for the module so the
     reference's answers are remembered between tests: `grader_for("ps1_mdp_review")`,
     `grader_for("ps1_mdp_review", seed=2)`."""
-    from autograder.grader import AssignmentKit, Grader  # the sandbox, only for the tests that grade
+    from autograder.grader import Grader  # the sandbox, only for the tests that grade
+    from autograder.kit import AssignmentKit
 
     graders = {}
 

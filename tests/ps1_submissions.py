@@ -9,7 +9,6 @@ from pathlib import Path
 from typing import Callable
 
 import nbformat
-
 from notebook_edits import Edit, Mutant, Submission, add_code_cell, find_cell, replace_answer, write_submission
 
 ASSIGNMENT = "ps1_mdp_review"

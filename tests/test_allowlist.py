@@ -20,15 +20,16 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from notebook_edits import Submission, add_code_cell, write_submission
+from worker_probes import FILE_PROBES
 
 from autograder import config, sandbox
 from autograder.config import AUTOGRADER_DIR, REPO_ROOT, SOLUTIONS_DIR
 from autograder.feedback import render
+from autograder.grader import Grader
+from autograder.kit import AssignmentKit
 from autograder.results import PartResult, StudentResult
-from autograder.grader import AssignmentKit, Grader
 from autograder.sandbox import Limits, Worker, allowlist
-from notebook_edits import Submission, add_code_cell, write_submission
-from worker_probes import FILE_PROBES
 
 pytestmark = [pytest.mark.timeout(180),
               pytest.mark.skipif(sandbox.namespace_problem() is not None,

@@ -20,7 +20,6 @@ from urllib.parse import unquote, urljoin, urlparse
 
 import pytest
 import yaml
-
 from test_book import build_book
 
 pytestmark = pytest.mark.xdist_group(name="book")  # shares _build with test_book.py: never at the same time

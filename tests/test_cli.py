@@ -24,12 +24,12 @@ from pathlib import Path
 
 import pytest
 from nbgrader.api import Gradebook
-
-from autograder import config, gradebook, sandbox
-from autograder.notebook import load_assignment
-from autograder.results import STATUSES
 from notebook_edits import Edit, Submission, add_code_cell, write_submission
 from ps1_submissions import ALL_PARTS, ASSIGNMENT, QL
+
+from autograder import config, gradebook_db, sandbox
+from autograder.notebook import load_assignment
+from autograder.results import STATUSES
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -75,7 +75,7 @@ def report(course: Path) -> dict:
 
 def scores(course: Path) -> dict[str, float]:
     """Each student's total in the gradebook, read with nbgrader's own API."""
-    with Gradebook(gradebook.db_url(course)) as gb:
+    with Gradebook(gradebook_db.db_url(course)) as gb:
         return {student.id: gb.find_submission(ASSIGNMENT, student.id).score for student in gb.students}
 
 
@@ -200,7 +200,7 @@ def test_the_gradebook_has_nbgraders_rows(folder_run):
     """nbgrader's API reads each part's auto score; carol's parts have none and wait for
     the instructor (needs manual grading)."""
     _, course, _ = folder_run
-    with Gradebook(gradebook.db_url(course)) as gb:
+    with Gradebook(gradebook_db.db_url(course)) as gb:
         alice = gb.find_submission_notebook(ASSIGNMENT, ASSIGNMENT, "alice")
         assert {grade.name: grade.auto_score for grade in alice.grades} == POINTS
         carol = gb.find_submission_notebook(ASSIGNMENT, ASSIGNMENT, "carol")
@@ -235,7 +235,7 @@ def test_regrading_from_the_submitted_folder_gives_the_same_scores(regrade_run):
         assert again["students"][student] == before["json"]["students"][student]
         assert report(course)["students"][student] == before["report"]["students"][student]
     assert scores(course) == before["scores"]
-    with Gradebook(gradebook.db_url(course)) as gb:
+    with Gradebook(gradebook_db.db_url(course)) as gb:
         assert sorted(s.id for s in gb.students) == list(STUDENTS)
         assert all(len(gb.find_student(s).submissions) == 1 for s in STUDENTS)
     check_summary(completed, course, STUDENTS)

@@ -14,9 +14,9 @@ from pathlib import Path
 import nbformat
 import pytest
 from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
-from nbgrader.api import Gradebook, Grade, MissingEntry, Student, SubmittedAssignment
+from nbgrader.api import Grade, Gradebook, MissingEntry, Student, SubmittedAssignment
 
-from autograder import gradebook
+from autograder import gradebook, gradebook_db
 from autograder.gradebook import GradebookError, ensure_assignment, record
 from autograder.results import PartResult, StudentResult
 
@@ -58,7 +58,7 @@ def source(tmp_path) -> Path:
 
 @pytest.fixture
 def db(tmp_path) -> str:
-    return gradebook.db_url(tmp_path / "course")
+    return gradebook_db.db_url(tmp_path / "course")
 
 
 def result(student_id: str, q1: float, q2: float, *, failure: str = "") -> StudentResult:
@@ -136,7 +136,7 @@ def test_ensure_assignment_matches_nbgraders_generate_assignment(source, db, tmp
     course = tmp_path / "nbgrader_course"
     (course / "source" / A).mkdir(parents=True)
     (course / "source" / A / f"{A}.ipynb").write_bytes(source.read_bytes())
-    theirs = gradebook.db_url(course)
+    theirs = gradebook_db.db_url(course)
     env = {**os.environ, "JUPYTER_CONFIG_DIR": str(tmp_path / "jupyter"), "JUPYTER_CONFIG_PATH": "",
            # nbgrader runs the `alembic` command to create a gradebook: it sits next to python
            "PATH": os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])}
@@ -332,7 +332,7 @@ def test_a_recorder_writes_each_student_on_one_connection(source, db, monkeypatc
         unknown = StudentResult("dave", parts={"q9": PartResult("q9", 1, 1, "passed")})
         with pytest.raises(GradebookError, match="parts q9 are not grade cells"):
             recorder.record(unknown)
-        other = sqlite3.connect(gradebook._sqlite_path(db), timeout=0, isolation_level=None)
+        other = sqlite3.connect(gradebook_db.sqlite_path(db), timeout=0, isolation_level=None)
         other.execute("BEGIN IMMEDIATE")  # the recorder holds no lock after a refusal
         other.execute("ROLLBACK")
         other.close()
@@ -375,7 +375,7 @@ def test_record_waits_for_another_process_writing(source, db):
     """While another connection (formgrader, a second grader) holds SQLite's write lock,
     record() waits for it (the busy timeout) instead of failing with 'database is locked'."""
     ensure_assignment(A, A, source, db)
-    other = sqlite3.connect(gradebook._sqlite_path(db), isolation_level=None)
+    other = sqlite3.connect(gradebook_db.sqlite_path(db), isolation_level=None)
     other.execute("BEGIN IMMEDIATE")
     done = []
     writer = threading.Thread(target=lambda: done.append(rec(result("alice", 3, 2), source, db)))
@@ -391,14 +391,14 @@ def test_record_waits_for_another_process_writing(source, db):
 
 def test_students_without_a_gradebook(tmp_path):
     """students() of a course with no gradebook yet is empty, and creates no file."""
-    url = gradebook.db_url(tmp_path)
+    url = gradebook_db.db_url(tmp_path)
     assert gradebook.students(url) == []
     assert not (tmp_path / "gradebook.db").exists()
 
 
 def test_db_url_is_absolute_like_nbgraders(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    assert gradebook.db_url(Path("course")) == f"sqlite:///{tmp_path / 'course' / 'gradebook.db'}"
+    assert gradebook_db.db_url(Path("course")) == f"sqlite:///{tmp_path / 'course' / 'gradebook.db'}"
 
 
 # --- nbgrader's own tools ----------------------------------------------------------------

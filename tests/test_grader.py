@@ -11,15 +11,15 @@ import ast
 import sys
 import time
 
-import pytest
-
 import ps1_submissions
 import ps2_submissions
 import ps3_submissions
 import ps4_submissions
-from autograder import config
-from autograder.grader import AssignmentKit
+import pytest
 from notebook_edits import parts_reached, write_submission
+
+from autograder import config
+from autograder.kit import AssignmentKit
 
 CASES = [ps1_submissions, ps2_submissions, ps3_submissions, ps4_submissions]
 

@@ -28,8 +28,6 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
-
-from autograder import config
 from forged_replies import forging_submission
 from notebook_edits import Submission, add_code_cell
 from ps1_submissions import ALL_PARTS, ASSIGNMENT
@@ -37,6 +35,8 @@ from test_allowlist import SOLUTION_WALKER
 from test_cli import process_tree, still_running
 from test_ipython_syntax import magic_lines_in_brackets
 from test_never_stop import ALL_ERROR, ALL_PASSED, BAD, write_bad
+
+from autograder import config
 
 pytestmark = pytest.mark.timeout(400)
 

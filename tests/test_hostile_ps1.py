@@ -28,16 +28,16 @@ from pathlib import Path
 
 import pytest
 from nbgrader.api import Gradebook
+from notebook_edits import Submission, add_code_cell, write_submission
+from ps1_submissions import ALL_PARTS, ASSIGNMENT, HOSTILE, QL, STUB, gradebook_vandal, network_probe, write_hostile
 
-from autograder import config, export, feedback, gradebook, reports
+from autograder import config, export, feedback, gradebook_db, reports
 from autograder.config import COURSE_DIR
 from autograder.feedback import STATUS_WORDS
-from autograder.grader import AssignmentKit, Grader
+from autograder.grader import Grader
+from autograder.kit import AssignmentKit
 from autograder.sandbox import Limits
 from autograder.sandbox.uids import running_uids
-from notebook_edits import Submission, add_code_cell, write_submission
-from ps1_submissions import (ALL_PARTS, ASSIGNMENT, HOSTILE, QL, STUB, gradebook_vandal, network_probe,
-                             write_hostile)
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -223,7 +223,7 @@ def cli(*args: str) -> subprocess.CompletedProcess:
 
 def grade_rows(course: Path, student: str) -> dict[str, tuple]:
     """The student's grade rows in the gradebook, by grade cell: (auto, manual, needs manual)."""
-    with Gradebook(gradebook.db_url(course)) as gb:
+    with Gradebook(gradebook_db.db_url(course)) as gb:
         submission = gb.find_submission_notebook(ASSIGNMENT, ASSIGNMENT, student)
         return {grade.name: (grade.auto_score, grade.manual_score, grade.needs_manual_grade)
                 for grade in submission.grades}

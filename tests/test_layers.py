@@ -27,10 +27,10 @@ LAYERS = [
     ("sandbox", ["autograder.error_reports", "autograder.sandbox"]),
     ("session", ["autograder.replies", "autograder.session"]),
     ("hidden tests", ["autograder.hidden", "autograder.in_kernel"]),
-    ("grader", ["autograder.grader"]),
+    ("grader", ["autograder.kit", "autograder.grader"]),
     ("pool", ["autograder.pool"]),
     ("command line", ["autograder.submission_ids", "autograder.submission_layout", "autograder.submissions",
-                      "autograder.reports", "autograder.feedback", "autograder.gradebook", "autograder.export",
+                      "autograder.reports", "autograder.feedback", "autograder.gradebook_db", "autograder.gradebook", "autograder.export",
                       "autograder.bundle", "autograder.nbgrader_config", "autograder.__main__"]),
 ]
 OURS = ("autograder", "sandbox_worker")

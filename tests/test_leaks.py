@@ -9,11 +9,12 @@ import zipfile
 
 import nbformat
 import pytest
-
-from autograder import bundle, config, feedback, leaks
-from autograder.grader import AssignmentKit, Grader
 from notebook_edits import write_submission
 from ps1_submissions import MUTANTS, mutant_submission
+
+from autograder import bundle, config, feedback, leaks
+from autograder.grader import Grader
+from autograder.kit import AssignmentKit
 
 
 @pytest.fixture(scope="module")

@@ -24,17 +24,18 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
+from notebook_edits import Edit, Submission, add_code_cell, write_submission
+from ps1_submissions import ALL_PARTS, ASSIGNMENT, QL, before_the_update
 
 from autograder import __main__ as cli
 from autograder import bounds, config, feedback
 from autograder.bounds import clean_text
-from autograder.grader import AssignmentKit, Grader
+from autograder.grader import Grader
+from autograder.kit import AssignmentKit
 from autograder.notebook import SubmissionError, build_program, load_assignment
 from autograder.pool import GradingPool
 from autograder.results import PartResult, StudentResult
 from autograder.sandbox import Limits
-from notebook_edits import Edit, Submission, add_code_cell, write_submission
-from ps1_submissions import ALL_PARTS, ASSIGNMENT, QL, before_the_update
 
 pytestmark = pytest.mark.timeout(300)
 

@@ -12,13 +12,13 @@ import nbformat
 import pytest
 
 from autograder import config, markers
+from autograder.nbgrader_metadata import grade_id_of
 from autograder.notebook import (
     SubmissionError,
     build_program,
     load_assignment,
     strip_ipython,
 )
-from autograder.nbgrader_metadata import grade_id_of
 from rlcourse import FlakyTramMDP, simulate, value_iteration
 
 ASSIGNMENT = "ps1_mdp_review"

@@ -9,11 +9,13 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
+from ps1_submissions import ASSIGNMENT
 
 from autograder import config
-from autograder.grader import AssignmentKit, Grader, GraderError
+from autograder.errors import GraderError
+from autograder.grader import Grader
+from autograder.kit import AssignmentKit
 from autograder.pool import GradingPool
-from ps1_submissions import ASSIGNMENT
 
 pytestmark = pytest.mark.timeout(300)
 

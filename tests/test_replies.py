@@ -14,18 +14,30 @@ from __future__ import annotations
 import math
 
 import numpy
-import pytest
-
 import ps1_submissions
-from autograder import config
-from autograder.errors import BadReply, WorkerError
-from autograder.grader import AssignmentKit, Grader, GraderError
-from autograder.hidden.common import Failed, binomial_bounds, expect_frequency
-from autograder.replies import (ANYTHING, FINITE_NUMBER, INTEGER, NOTHING, canonical, dict_of, list_of, matrix_of,
-                                one_of, record, valid_action)
-from autograder.session import Agent, RemoteAgent, Session
+import pytest
 from forged_replies import FIXED_POLICIES, MISREPLIES, forging_submission, misreplying_submission
 from notebook_edits import write_submission
+
+from autograder import config
+from autograder.errors import BadReply, GraderError, WorkerError
+from autograder.grader import Grader
+from autograder.hidden.common import Failed, binomial_bounds, expect_frequency
+from autograder.kit import AssignmentKit
+from autograder.replies import (
+    ANYTHING,
+    FINITE_NUMBER,
+    INTEGER,
+    NOTHING,
+    canonical,
+    dict_of,
+    list_of,
+    matrix_of,
+    one_of,
+    record,
+    valid_action,
+)
+from autograder.session import Agent, RemoteAgent, Session
 
 
 class ScriptedSession(Session):

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from worker_probes import FILE_PROBES
 
 from autograder import sandbox
 from autograder.config import AUTOGRADER_DIR, COURSE_DIR, REPO_ROOT, SOLUTIONS_DIR
@@ -28,7 +29,6 @@ from autograder.errors import ProtocolError, SandboxWarning, StudentException, W
 from autograder.sandbox import Limits, Worker, namespaces
 from autograder.sandbox.limits import GiB
 from sandbox_worker import wire
-from worker_probes import FILE_PROBES
 
 pytestmark = pytest.mark.timeout(120)
 

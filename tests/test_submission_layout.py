@@ -18,9 +18,9 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from test_submissions import NOTEBOOK, A, ids, make_zip, write
 
 from autograder.submissions import collect, open_submissions
-from test_submissions import A, NOTEBOOK, ids, make_zip, write
 
 VIC = "Vic Tim_123_assignsubmission_file_"
 MALLORY = "Mallory Max_999_assignsubmission_file_"

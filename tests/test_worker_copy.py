@@ -9,10 +9,10 @@ from __future__ import annotations
 import json
 
 import pytest
+from ps1_submissions import ASSIGNMENT
 
 from autograder import config, worker_copy
 from autograder.worker_copy import stripped_notebook, worker_files
-from ps1_submissions import ASSIGNMENT
 
 OUTPUT_BYTES = 20 * 1024 * 1024
 
@@ -65,7 +65,8 @@ def test_the_copy_is_bounded(tmp_path, monkeypatch):
 def test_a_correct_notebook_with_20_mb_of_outputs_gets_full_marks(tmp_path, zygotes):
     """The solution with 20 MB of saved outputs in one cell (past the worker's file-size
     limit) is graded on its code: full marks."""
-    from autograder.grader import AssignmentKit, Grader
+    from autograder.grader import Grader
+    from autograder.kit import AssignmentKit
     from autograder.sandbox import Limits
 
     notebook = json.loads(config.source_notebook(ASSIGNMENT).read_text())

@@ -18,13 +18,13 @@ import time
 from pathlib import Path
 
 import pytest
+from test_sandbox import processes_of
 
 from autograder import sandbox
 from autograder.errors import WorkerDied
 from autograder.sandbox import Limits, Worker, cgroups
 from autograder.sandbox.limits import MiB
 from autograder.sandbox.uids import account_exists
-from test_sandbox import processes_of
 
 pytestmark = pytest.mark.timeout(120)
 

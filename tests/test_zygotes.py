@@ -5,9 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from test_sandbox import small_worker
 
 from autograder.sandbox.zygotes import Zygote
-from test_sandbox import small_worker
 
 pytestmark = pytest.mark.timeout(120)
 

@@ -28,6 +28,7 @@ from rlcourse import FlakyTramMDP
 
 from ..replies import ANYTHING, FINITE_NUMBER, valid_action
 from ..session import Agent, Session
+from . import ps2_learning as learning
 from .common import (
     Failed,
     Part,
@@ -40,7 +41,6 @@ from .common import (
     state_action_pairs,
     tram_action_table,
 )
-from . import ps2_learning as learning
 from .ps2_model import (
     ACTION_NAMES,
     AN_ACTION,
@@ -57,6 +57,7 @@ from .ps2_model import (
     same_parameters,
     town,
 )
+
 
 def read_parameters(agent: Agent, mdp: FlakyTramMDP) -> tuple[list[float], float]:
     return parameters(agent.call("get_parameters", returns=parameters_reply(mdp)))

@@ -26,12 +26,10 @@ import sys
 import tempfile
 import threading
 import weakref
-from pathlib import Path
 
 from ..errors import SandboxError
 from .limits import CLEAN_ENVIRONMENT, PRELOAD
 from .uids import Uids
-
 
 
 class Spawned:
