@@ -6,11 +6,16 @@ safe and cut to its cap (`bounds`), here, where it enters the grader. What an ho
 worker can never send (a cell index that is not an index of the program) makes the
 report malformed (None); what student code can make an honest worker say (an exception
 whose traceback names a made-up cell, a SyntaxError with an odd line) is dropped.
+`error_for` turns an error reply into the exception it stands for, the same for a
+worker's reply and for an in-kernel session's.
 """
 
 from __future__ import annotations
 
+from sandbox_worker import wire
+
 from .bounds import CODE_CHARS, MESSAGE_CHARS, NAME_CHARS, clean_text, text_or_none
+from .errors import StudentException, WorkerError
 
 
 def _is_index(value, count: int) -> bool:
@@ -79,3 +84,33 @@ def student_message(fields: dict) -> str:
         text += f" (line {fields['line']} of code cell {fields['cell'] + 1}"
         text += f": `{fields['code']}`)" if fields["code"] is not None else ")"
     return text
+
+
+def error_for(details: dict, request: dict, cell_count: int, origin: str) -> Exception:
+    """The exception that the error reply `details` to `request` stands for, with `origin`
+    (whose worker or session answered) and every field checked and made safe first.
+
+    The caller has checked that details["message"] is a str and details["kind"] one of
+    wire.ERROR_KINDS; a cell index must lie in range(cell_count), the cells of the program
+    the request ran after. "student", "missing", "unencodable" and "internal" give a
+    StudentException (its status "error", "memory" or "missing"), "file" a WorkerError and
+    "bad_request" a ValueError.
+    """
+    kind, text = details["kind"], error_text(details)
+    where = batch_position(details, request)
+    if kind == "student":
+        status = "memory" if details.get("memory") is True else "error"
+        fields = student_fields(details, cell_count)
+        return StudentException(student_message(fields), status, **fields, **where, origin=origin)
+    if kind == "missing":
+        return StudentException(text, "missing", **where, origin=origin)
+    if kind == "unencodable":
+        return StudentException(f"the code returned a value the grader cannot read: {text}", "error", **where,
+                                origin=origin)
+    if kind == "file":
+        return WorkerError(f"the submission's files could not be put in the worker's folder: {text}", origin=origin)
+    if kind == "internal":
+        return StudentException(f"the worker could not handle the request: {text}", "error", **where, origin=origin)
+    if kind == "bad_request":
+        return ValueError(f"the worker rejected the request: {text}")
+    raise ValueError(f"{kind!r} is not one of {wire.ERROR_KINDS}")

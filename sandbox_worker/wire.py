@@ -37,8 +37,8 @@ from .encoding import dumps, encode
 from .values import MAX_DEPTH, MAX_MESSAGE_BYTES, Opaque, ProtocolError, Table
 
 __all__ = ["MAX_DEPTH", "MAX_MESSAGE_BYTES", "Opaque", "ProtocolError", "Table", "decode", "dumps", "encode", "loads",
-           "OPERATIONS", "STOP", "NOT_IN_A_BATCH", "ERROR_KINDS", "CUT", "WORKER_CRASHED", "is_file_name",
-           "write_exit_record", "read_exit_record"]
+           "OPERATIONS", "STOP", "SETUP_OPERATIONS", "NOT_IN_A_BATCH", "ERROR_KINDS", "CUT", "WORKER_CRASHED",
+           "is_file_name", "write_exit_record", "read_exit_record"]
 
 OPERATIONS = ("file", "program", "new", "call", "get", "set", "function", "exists", "seed", "batch")
 """The requests a worker answers, besides STOP."""
@@ -46,7 +46,11 @@ OPERATIONS = ("file", "program", "new", "call", "get", "set", "function", "exist
 STOP = "stop"
 """The request that ends the worker (its reply's value is None)."""
 
-NOT_IN_A_BATCH = ("batch", STOP, "program", "file")
+SETUP_OPERATIONS = ("program", "file")
+"""The operations that set a worker up (its files, then its program): the grader's `Worker.start`
+sends them, never a session's request."""
+
+NOT_IN_A_BATCH = ("batch", STOP, *SETUP_OPERATIONS)
 """The operations a batch may not hold: each of these changes what a batch runs in."""
 
 ERROR_KINDS = ("student", "missing", "unencodable", "bad_request", "file", "internal")

@@ -19,7 +19,7 @@ from typing import Any
 from sandbox_worker import wire
 
 from .. import error_reports
-from ..errors import ProtocolError, SandboxError, StudentException, WorkerDied, WorkerError, WorkerTimeout
+from ..errors import ProtocolError, SandboxError, WorkerDied, WorkerError, WorkerTimeout
 from .diagnosis import death, read_status
 
 
@@ -33,7 +33,7 @@ class Exchange:
         ProtocolError (the worker is then dead), wire.ProtocolError if `op` itself
         cannot be encoded, and ValueError if the worker rejects `op` as malformed.
         """
-        if not isinstance(op, dict) or op.get("op") in ("program", "file"):
+        if not isinstance(op, dict) or op.get("op") in wire.SETUP_OPERATIONS:
             raise ValueError("a request is a dict with an op other than 'program' and 'file'")
         if not self._program_ran and not self._closed:
             raise SandboxError("call start() before request()")
@@ -116,7 +116,7 @@ class Exchange:
         """The value of a reply, or the exception it stands for."""
         if not isinstance(reply, dict) or reply.get("id") != message["id"] or ("ok" in reply) == ("error" in reply):
             raise self._malformed("a reply that does not answer the request")
-        cut = reply.get("cut", 0)
+        cut = reply.get(wire.CUT, 0)
         if isinstance(cut, int) and not isinstance(cut, bool) and cut >= 0:
             self._worker_cut = cut
         if "ok" in reply:
@@ -127,28 +127,12 @@ class Exchange:
         return self._raise(details, message)
 
     def _raise(self, details, request):
-        """Raise the exception that the error reply `details` to `request` stands for; every
-        field is checked and its text made safe first (see error_reports)."""
-        kind, text = details.get("kind"), error_reports.error_text(details)
-        where = error_reports.batch_position(details, request)
-        if kind == "student":
-            status = "memory" if details.get("memory") is True else "error"
-            fields = error_reports.student_fields(details, self._cell_count)
-            raise StudentException(error_reports.student_message(fields), status, **fields, **where, origin=self.origin)
-        if kind == "missing":
-            raise StudentException(text, "missing", **where, origin=self.origin)
-        if kind == "unencodable":
-            raise StudentException(f"the code returned a value the grader cannot read: {text}", "error", **where,
-                                   origin=self.origin)
-        if kind == "file":
-            raise WorkerError(f"the submission's files could not be put in the worker's folder: {text}",
-                              origin=self.origin)
-        if kind == "internal":
-            raise StudentException(f"the worker could not handle the request: {text}", "error", **where,
-                                   origin=self.origin)
-        if kind == "bad_request":
-            raise ValueError(f"the worker rejected the request: {text}")
-        raise self._malformed(f"an error of unknown kind {str(kind)[:40]!r}")
+        """Raise the exception that the error reply `details` to `request` stands for (see
+        error_reports.error_for); a reply of no known kind is malformed."""
+        kind = details.get("kind")
+        if not isinstance(kind, str) or kind not in wire.ERROR_KINDS:
+            raise self._malformed(f"an error of unknown kind {str(kind)[:40]!r}")
+        raise error_reports.error_for(details, request, self._cell_count, self.origin)
 
     # -------------------------------------------------------- endings
 
