@@ -3,6 +3,8 @@
 import re
 import traceback
 
+from .values import ProtocolError
+
 MESSAGE_CHARS = 500  # how much of an exception's message goes back to the grader
 CELL_NAME = re.compile(r"<cell (\d+)>")
 
@@ -21,6 +23,17 @@ class Failure(Exception):
         super().__init__(message)
         self.error = error  # the student's exception, kept here (never sent)
         self.details = {"kind": kind, "message": message, **details}
+
+
+def internal(error) -> dict:
+    """The details of an "internal" error reply: the worker's own code raised `error`."""
+    return {"kind": "internal", "message": f"{type(error).__name__}: {safe_str(error)}"[:MESSAGE_CHARS]}
+
+
+def unencodable(error) -> dict:
+    """The details of an "unencodable" error reply: encoding the reply raised `error`."""
+    text = str(error) if isinstance(error, ProtocolError) else f"{type(error).__name__}: {safe_str(error)}"
+    return {"kind": "unencodable", "message": text[:MESSAGE_CHARS]}
 
 
 def safe_str(value) -> str:

@@ -17,7 +17,7 @@ import sys
 import time
 
 from . import wire
-from .failures import Failure, cell_error, describe, safe_str
+from .failures import Failure, cell_error, describe, internal, safe_str
 from .libraries import seed_everything
 
 
@@ -45,6 +45,17 @@ class Operations:
         if not isinstance(request, dict) or request.get("op") not in self.table:
             raise Failure("bad_request", f"unknown request {safe_str(request)[:80]}")
         return self.table[request["op"]](request)
+
+    def answer(self, request) -> dict:
+        """The reply to one request, without its id: {"ok": value} or {"error": details}. An
+        exception of the worker's own code (perhaps because the student's broke something it
+        relies on) is an "internal" error."""
+        try:
+            return {"ok": self.perform(request)}
+        except Failure as failure:
+            return {"error": failure.details}
+        except Exception as error:
+            return {"error": internal(error)}
 
     def run_student(self, function, *args, **kwargs):
         """Call student code; any exception it raises becomes a "student" Failure with its location."""

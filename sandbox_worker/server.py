@@ -11,7 +11,7 @@ import time
 import types
 
 from . import wire
-from .failures import MESSAGE_CHARS, Failure, safe_str
+from .failures import MESSAGE_CHARS, unencodable
 from .libraries import preload
 from .operations import Operations
 from .output import CappedText, OutputBudget
@@ -71,14 +71,7 @@ class Server:
             return {"id": None, "error": {"kind": "bad_request", "message": str(error)}}, False
         request_id = request.get("id") if isinstance(request, dict) else None
         stop = isinstance(request, dict) and request.get("op") == wire.STOP
-        reply = {"id": request_id}
-        try:
-            reply["ok"] = None if stop else self.operations.perform(request)
-        except Failure as failure:
-            reply["error"] = failure.details
-        except Exception as error:  # the worker's own code failed, perhaps because the student broke it
-            message = f"{type(error).__name__}: {safe_str(error)}"[:MESSAGE_CHARS]
-            reply["error"] = {"kind": "internal", "message": message}
+        reply = {"id": request_id, **({"ok": None} if stop else self.operations.answer(request))}
         if self.budget.cut:
             reply[wire.CUT] = self.budget.cut  # what Python-level prints dropped, for the output note
         return reply, stop
@@ -89,9 +82,7 @@ class Server:
         try:
             line = wire.dumps(message)
         except BaseException as error:  # a student's __repr__ or list subclass may raise anything
-            text = str(error) if isinstance(error, wire.ProtocolError) else f"{type(error).__name__}: {safe_str(error)}"
-            fallback = {"id": message.get("id"), "error": {"kind": "unencodable", "message": text[:MESSAGE_CHARS]}}
-            line = wire.dumps(fallback)
+            line = wire.dumps({"id": message.get("id"), "error": unencodable(error)})
         view = memoryview(line)
         while view:
             view = view[os.write(self.reply_fd, view):]
