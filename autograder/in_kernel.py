@@ -4,6 +4,10 @@ The source notebook's hidden test cells call `run_hidden_part`, so that
 `nbgrader autograde` can grade the same parts the way nbgrader always does (the
 benchmark compares the two). This is exactly the arrangement the trusted grader
 exists to avoid: here the student's code shares the process with the tests.
+
+The parts ask through `KernelSession`s, which perform the worker's own operations, so a
+part says here what it says in the trusted grader: a student's exception comes out as
+the same `StudentException`, with the same message.
 """
 
 from __future__ import annotations
@@ -36,7 +40,8 @@ def reference_namespace(assignment: str) -> dict:
 
 def run_hidden_part(assignment: str, grade_id: str, namespace: dict, seed: int = 0) -> None:
     """Run one hidden part against the objects in `namespace`; raise AssertionError
-    with the part's message if a behaviour differs."""
+    with the part's message if a behaviour differs, and the WorkerError a worker's session
+    would raise if the notebook raises or lacks what the part asks for."""
     config.check_assignment(assignment)
     part = importlib.import_module(config.ASSIGNMENTS[assignment]).PARTS[grade_id]
     rng = random.Random(f"{seed}:{grade_id}")

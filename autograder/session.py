@@ -6,8 +6,9 @@ methods return plain data (numbers, strings, lists, tuples, dicts, arrays). Two
 kinds of session give the same answers:
 
 - `WorkerSession` talks to a sandboxed worker process (how this grader runs);
-- `KernelSession` calls objects in the current interpreter (how plain nbgrader runs
-  the same hidden tests inside the student's kernel, for comparison).
+- `KernelSession` performs the worker's own operations (`sandbox_worker.operations`) on
+  a namespace of the current interpreter (how plain nbgrader runs the same hidden tests
+  inside the student's kernel, for comparison), with the same values and the same errors.
 
 A reply is data from an adversary (student code can answer requests in the worker's
 place), so each call states what it must return and the session checks the reply
@@ -27,8 +28,11 @@ from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 from rlcourse.rl import RLAlgorithm
-from sandbox_worker import wire as protocol
+from sandbox_worker import wire
+from sandbox_worker.failures import unencodable
+from sandbox_worker.operations import Operations
 
+from . import error_reports
 from .errors import BadReply
 from .replies import ANYTHING, INTEGER, NOTHING, Returns, canonical, one_of, shown, valid_action
 
@@ -40,7 +44,7 @@ KINDS_OF_NAME = one_of(("class", "function", "other"), "None, \"class\", \"funct
 class Request:
     """One request to a session and what its reply must be (see `replies`).
 
-    op: the request itself (see `protocol`); text: the request as a message shows it,
+    op: the request itself (see `wire`); text: the request as a message shows it,
     where that is not the call `op` makes (see `describe`).
     """
 
@@ -131,7 +135,13 @@ class Session(ABC):
 
     @abstractmethod
     def _request(self, op: dict) -> Any:
-        """Carry out one request (see `protocol`) and return its decoded value, unchecked."""
+        """Carry out one request (see `wire`) and return its decoded value, unchecked.
+
+        The one private hook: a kind of session says here how it reaches its notebook. The
+        public methods above build every request, so no hidden test sees the wire format.
+        Raises what `Worker.request` raises: StudentException for the notebook's error,
+        ValueError for a request the notebook's side rejects.
+        """
 
 
 def describe_call(name: str, args: Sequence, kwargs: dict | None = None) -> str:
@@ -240,53 +250,30 @@ class WorkerSession(Session):
 class KernelSession(Session):
     """A session over a namespace in this interpreter (plain nbgrader's way).
 
-    Values still pass through the plain-data encoding, so that a hidden test sees
-    exactly the types it would see from a worker.
+    It performs each request with the worker's own `Operations` on `namespace`, and both
+    the request and the reply pass through the wire encoding, so that a hidden test sees
+    exactly the values a worker would give, and an error reply becomes exactly the
+    exception a `WorkerSession` raises for it (see error_reports.error_for).
+
+    seed: what `operations` seeds the generators with before a program it runs.
     """
 
-    def __init__(self, namespace: dict, origin: str = "student"):
+    def __init__(self, namespace: dict, origin: str = "student", seed: int = 0):
         super().__init__(origin)
-        self.namespace = namespace
-        self.objects: list = []
+        self.operations = Operations(namespace, seed)
 
     def _request(self, op: dict) -> Any:
-        op = protocol.decode(protocol.encode(op))
-        return protocol.decode(protocol.encode(self._carry_out(op)))
+        request = wire.loads(wire.dumps(op))  # raises wire.ProtocolError, as Worker.request does
+        reply = self._reply(request)
+        if "ok" in reply:
+            return reply["ok"]
+        raise error_reports.error_for(reply["error"], request, len(self.operations.cells or ()), self.origin)
 
-    def _carry_out(self, op: dict) -> Any:
-        kind = op["op"]
-        if kind == "batch":
-            return [self._carry_out(inner) for inner in op["ops"]]
-        if kind == "exists":
-            value = self.namespace.get(op["name"])
-            if value is None:
-                return None
-            return "class" if isinstance(value, type) else "function" if callable(value) else "other"
-        if kind == "seed":
-            import random
-
-            import numpy
-            import torch
-
-            random.seed(op["seed"])
-            numpy.random.seed(op["seed"])
-            torch.manual_seed(op["seed"])
-            return None
-        if kind == "new":
-            self.objects.append(self._lookup(op["class"])(**op["kwargs"]))
-            return len(self.objects) - 1
-        if kind == "function":
-            return self._lookup(op["name"])(*op["args"], **op["kwargs"])
-        target = self.objects[op["handle"]]
-        if kind == "call":
-            return getattr(target, op["method"])(*op["args"], **op["kwargs"])
-        if kind == "get":
-            for name in op["attribute"].split("."):
-                target = getattr(target, name)
-            return target
-        raise ValueError(f"unknown request {kind!r}")
-
-    def _lookup(self, name: str):
-        if name not in self.namespace:
-            raise NameError(f"{name} is not defined in the notebook")
-        return self.namespace[name]
+    def _reply(self, request: dict) -> dict:
+        """The reply a worker would send, as the grader reads it: {"ok": value} or {"error": details};
+        one that cannot be encoded is an "unencodable" error, as in a worker."""
+        try:
+            line = wire.dumps(self.operations.answer(request))
+        except Exception as error:  # a student's __repr__ or list subclass may raise anything
+            line = wire.dumps({"error": unencodable(error)})
+        return wire.loads(line)
