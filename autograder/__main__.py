@@ -50,11 +50,19 @@ def parser() -> argparse.ArgumentParser:
 
     grade = commands.add_parser("grade", help="grade submissions of one assignment")
     grade.add_argument("assignment", help=f"one of: {', '.join(config.ASSIGNMENTS)}")
-    grade.add_argument("paths", nargs="*", type=Path,
-                       help="notebooks, folders or LMS zips, one student each; default: nbgrader's submitted/ folder")
+    grade.add_argument(
+        "paths",
+        nargs="*",
+        type=Path,
+        help="notebooks, folders or LMS zips, one student each; default: nbgrader's submitted/ folder",
+    )
     grade.add_argument("--student", help="grade only this student (or name the student of a single notebook)")
-    grade.add_argument("--workers", type=positive_int, default=1, help="submissions graded at once, each by a process of its own on a CPU of its own "
-                       "(default 1)")
+    grade.add_argument(
+        "--workers",
+        type=positive_int,
+        default=1,
+        help="submissions graded at once, each by a process of its own on a CPU of its own (default 1)",
+    )
     grade.add_argument("--seed", type=int, default=0, help="seed of every random choice the hidden tests make")
     grade.add_argument("--json", type=Path, help="also write the scores to this JSON file")
     grade.add_argument("--course", type=Path, default=config.COURSE_DIR, help="nbgrader's course folder")
@@ -73,6 +81,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 # --- grade ---------------------------------------------------------------------
+
 
 def grade(args) -> int:
     try:
@@ -97,8 +106,11 @@ def grade(args) -> int:
     print_not_graded(submissions.not_graded)
     write_json(args, results, submissions.not_graded)
     if interrupted:
-        print(f"\ninterrupted: {len(results)} of {len(submissions)} submissions were graded; "
-              "their grades are saved, the rest were not touched", file=sys.stderr)
+        print(
+            f"\ninterrupted: {len(results)} of {len(submissions)} submissions were graded; "
+            "their grades are saved, the rest were not touched",
+            file=sys.stderr,
+        )
         return 130
     return 0
 
@@ -140,10 +152,12 @@ def record_all(graded, kit, count, args, recorder):
     bar = tqdm(total=count, desc=f"grading {kit.name}", unit="student")
     try:
         for submission, result in graded:
-            steps = {"the gradebook": lambda: recorder.record(result),
-                     "the feedback": lambda: feedback.write_feedback(result, kit.name, args.course),
-                     "the autograded copy": lambda: keep_autograded_copy(submission, kit.name, args.course),
-                     "the report": lambda: reports.update(args.course, kit.name, [result])}
+            steps = {
+                "the gradebook": lambda: recorder.record(result),
+                "the feedback": lambda: feedback.write_feedback(result, kit.name, args.course),
+                "the autograded copy": lambda: keep_autograded_copy(submission, kit.name, args.course),
+                "the report": lambda: reports.update(args.course, kit.name, [result]),
+            }
             for what, step in steps.items():
                 record_step(what, step, result.student_id)
             results.append(result)
@@ -162,8 +176,11 @@ def record_step(what: str, step, student_id: str) -> None:
     try:
         step()
     except Exception as error:
-        print(f"\nwarning: {what} of {student_id!r} could not be written ({type(error).__name__}: {error}); "
-              "the other students are recorded", file=sys.stderr)
+        print(
+            f"\nwarning: {what} of {student_id!r} could not be written ({type(error).__name__}: {error}); "
+            "the other students are recorded",
+            file=sys.stderr,
+        )
 
 
 def protected_folders(submissions, course_dir: Path) -> list[Path]:
@@ -219,6 +236,7 @@ def write_json(args, results, not_graded) -> None:
 
 
 # --- export --------------------------------------------------------------------
+
 
 def export_grades(args) -> int:
     from . import gradebook, gradebook_db

@@ -37,8 +37,14 @@ def cell_errors(report, cell_count: int) -> list[tuple[int, str, str]] | None:
         return None
     checked, last = [], -1
     for error in errors:
-        if not (isinstance(error, tuple) and len(error) == 3 and _is_index(error[0], cell_count)
-                and error[0] > last and isinstance(error[1], str) and isinstance(error[2], str)):
+        if not (
+            isinstance(error, tuple)
+            and len(error) == 3
+            and _is_index(error[0], cell_count)
+            and error[0] > last
+            and isinstance(error[1], str)
+            and isinstance(error[2], str)
+        ):
             return None
         last = error[0]
         checked.append((error[0], clean_text(error[1], NAME_CHARS), clean_text(error[2], MESSAGE_CHARS)))
@@ -62,8 +68,13 @@ def student_fields(details: dict, cell_count: int) -> dict:
     line = details.get("line") if cell is not None and type(details.get("line")) is int else None
     if line is not None and line < 1:
         line = None
-    return {"type": text_or_none(details.get("type"), NAME_CHARS), "detail": error_text(details), "cell": cell,
-            "line": line, "code": text_or_none(details.get("code"), CODE_CHARS) if line is not None else None}
+    return {
+        "type": text_or_none(details.get("type"), NAME_CHARS),
+        "detail": error_text(details),
+        "cell": cell,
+        "line": line,
+        "code": text_or_none(details.get("code"), CODE_CHARS) if line is not None else None,
+    }
 
 
 def batch_position(details: dict, request: dict) -> dict:
@@ -105,8 +116,9 @@ def error_for(details: dict, request: dict, cell_count: int, origin: str) -> Exc
     if kind == "missing":
         return StudentException(text, "missing", **where, origin=origin)
     if kind == "unencodable":
-        return StudentException(f"the code returned a value the grader cannot read: {text}", "error", **where,
-                                origin=origin)
+        return StudentException(
+            f"the code returned a value the grader cannot read: {text}", "error", **where, origin=origin
+        )
     if kind == "file":
         return WorkerError(f"the submission's files could not be put in the worker's folder: {text}", origin=origin)
     if kind == "internal":

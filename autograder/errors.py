@@ -41,8 +41,20 @@ class StudentException(WorkerError):
     to write anywhere, a cell index of the program, a line from 1, an index of the batch; or None.
     """
 
-    def __init__(self, message, status="error", *, type=None, detail=None, cell=None, line=None, code=None,
-                 index=None, results=None, origin=None):
+    def __init__(
+        self,
+        message,
+        status="error",
+        *,
+        type=None,
+        detail=None,
+        cell=None,
+        line=None,
+        code=None,
+        index=None,
+        results=None,
+        origin=None,
+    ):
         super().__init__(message, status, origin=origin)
         self.type, self.detail, self.cell, self.line, self.code = type, detail, cell, line, code
         self.index, self.results = index, results

@@ -62,6 +62,7 @@ STATUS_TEXT = {
 
 # --- reading and checking a report ---------------------------------------------------
 
+
 def load_report(path: Path) -> dict:
     """The report in the JSON file `path`, checked by `validate_report`; a ReportError
     that says what is wrong otherwise."""
@@ -80,8 +81,12 @@ def validate_report(report: object, *, source: str = "report") -> None:
     """Raise a ReportError naming the first thing in `report` that is not in the
     report's shape (see the module docstring), e.g. `students.bob.parts.q1.status`."""
     _expect(isinstance(report, dict), source, "the report", "an object with 'assignment' and 'students'")
-    _expect(isinstance(report.get("assignment"), str) and report["assignment"], source, "assignment",
-            "the assignment's name")
+    _expect(
+        isinstance(report.get("assignment"), str) and report["assignment"],
+        source,
+        "assignment",
+        "the assignment's name",
+    )
     _expect(isinstance(report.get("students"), dict), source, "students", "an object: student id -> entry")
     for student_id, entry in report["students"].items():
         _validate_entry(entry, source, f"students.{student_id}")
@@ -119,6 +124,7 @@ def _is_number(value: object) -> bool:
 
 # --- CSV ------------------------------------------------------------------------------
 
+
 def write_csv(report: dict, path: Path, *, roster: list[str] | None = None) -> None:
     """Write the CSV described in the module docstring to `path` (replacing it whole,
     never leaving half a file). `roster`: every student who should have submitted."""
@@ -139,8 +145,13 @@ def csv_rows(report: dict, *, roster: list[str] | None = None) -> list[dict[str,
     rows = []
     for student_id in sorted(set(students) | set(roster or ())):
         entry = students.get(student_id)
-        row = {"student_id": student_id, "assignment": report["assignment"], "max_score": max_score,
-               "score": "", "status": _status(entry)}
+        row = {
+            "student_id": student_id,
+            "assignment": report["assignment"],
+            "max_score": max_score,
+            "score": "",
+            "status": _status(entry),
+        }
         if row["status"] == GRADED:
             row["score"] = _number(entry["score"])
             row["max_score"] = _number(entry["max_score"])
@@ -176,6 +187,7 @@ def _number(value: float) -> str:
 
 
 # --- Gradescope ------------------------------------------------------------------------
+
 
 def write_gradescope(report: dict, path_or_dir: Path, *, student: str | None = None) -> Path:
     """Write `student`'s Gradescope results.json to `path_or_dir` (a file, or a folder to

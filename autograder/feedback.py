@@ -67,11 +67,12 @@ def render(result: StudentResult, assignment: str) -> str:
         for part in result.parts.values()
     )
     notes = "".join(f"<li><pre>{html.escape(note)}</pre></li>" for note in result.shown_notes)
+    score = f"{result.score:g} / {result.max_score:g}"
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>Feedback: {html.escape(assignment)}</title>
 <style>{STYLE}</style></head><body>
 <h1>Feedback on {html.escape(assignment)}</h1>
-<p>Student: <strong>{html.escape(student)}</strong>. Score: <strong>{result.score:g} / {result.max_score:g}</strong>.</p>
+<p>Student: <strong>{html.escape(student)}</strong>. Score: <strong>{score}</strong>.</p>
 <table><tr><th>part</th><th>result</th><th>points</th><th>what differed</th></tr>
 {rows}
 </table>

@@ -77,6 +77,7 @@ class GradebookError(Exception):
 
 # --- the assignment -----------------------------------------------------------------
 
+
 def ensure_assignment(
     assignment: str,
     notebook: str,
@@ -122,6 +123,7 @@ def _has_notebook(db_url: str, course_id: str, assignment: str, notebook: str) -
 
 # --- one student's scores -----------------------------------------------------------
 
+
 def record(
     result: StudentResult,
     *,
@@ -158,8 +160,9 @@ class Recorder:
     Recorder").
     """
 
-    def __init__(self, db_url: str, *, assignment: str, notebook: str, source: Path,
-                 course_id: str = DEFAULT_COURSE_ID):
+    def __init__(
+        self, db_url: str, *, assignment: str, notebook: str, source: Path, course_id: str = DEFAULT_COURSE_ID
+    ):
         self.db_url = db_url
         self.assignment, self.notebook, self.source, self.course_id = assignment, notebook, source, course_id
         self._gradebook: Gradebook | None = None
@@ -181,8 +184,9 @@ class Recorder:
         with writing(self.db_url):
             if self._gradebook is None:
                 if not _has_notebook(self.db_url, self.course_id, self.assignment, self.notebook):
-                    ensure_assignment(self.assignment, self.notebook, self.source, self.db_url,
-                                      course_id=self.course_id)
+                    ensure_assignment(
+                        self.assignment, self.notebook, self.source, self.db_url, course_id=self.course_id
+                    )
                 self._gradebook = connect(self.db_url, self.course_id)
             gb = self._gradebook
             try:
@@ -210,10 +214,14 @@ class _NotebookCells:
 
     @classmethod
     def of(cls, nb: Notebook) -> _NotebookCells:
-        return cls(name=f"{nb.assignment.name}/{nb.name}", notebook_id=nb.id, assignment_id=nb.assignment.id,
-                   grade_cells={cell.name: (cell.id, cell.max_score) for cell in nb.grade_cells},
-                   commented=tuple(cell.id for cell in [*nb.solution_cells, *nb.task_cells]),
-                   task_cells=tuple(cell.id for cell in nb.task_cells))
+        return cls(
+            name=f"{nb.assignment.name}/{nb.name}",
+            notebook_id=nb.id,
+            assignment_id=nb.assignment.id,
+            grade_cells={cell.name: (cell.id, cell.max_score) for cell in nb.grade_cells},
+            commented=tuple(cell.id for cell in [*nb.solution_cells, *nb.task_cells]),
+            task_cells=tuple(cell.id for cell in nb.task_cells),
+        )
 
 
 def _check_parts(parts: dict[str, PartResult], cells: _NotebookCells) -> None:
@@ -252,10 +260,15 @@ def _write_student(db, student_id: str, cells: _NotebookCells, parts: dict[str, 
     if new:
         for table, cell_ids in ((_COMMENTS, cells.commented), (_GRADES, cells.task_cells)):
             if cell_ids:
-                db.execute(insert(table), [{"id": new_uuid(), "notebook_id": submitted, "cell_id": cell}
-                                           for cell in cell_ids])
-    grades = {cell: (grade, manual) for grade, cell, manual in db.execute(
-        select(_GRADES.c.id, _GRADES.c.cell_id, _GRADES.c.manual_score).where(_GRADES.c.notebook_id == submitted))}
+                db.execute(
+                    insert(table), [{"id": new_uuid(), "notebook_id": submitted, "cell_id": cell} for cell in cell_ids]
+                )
+    grades = {
+        cell: (grade, manual)
+        for grade, cell, manual in db.execute(
+            select(_GRADES.c.id, _GRADES.c.cell_id, _GRADES.c.manual_score).where(_GRADES.c.notebook_id == submitted)
+        )
+    }
     for name, (cell, _) in cells.grade_cells.items():
         grade, manual_score = grades.get(cell, (None, None))
         values = _grade_values(parts.get(name), manual_score)
@@ -284,6 +297,7 @@ def _grade_values(part: PartResult | None, manual_score: float | None) -> dict:
 
 
 # --- reading ------------------------------------------------------------------------
+
 
 def students(db_url: str, *, course_id: str = DEFAULT_COURSE_ID) -> list[str]:
     """The ids of every student in the gradebook, sorted; [] when there is no gradebook yet

@@ -79,8 +79,10 @@ def _create_if_missing(db_url: str) -> None:
                 return
             Base.metadata.create_all(connection)
             connection.execute(text("CREATE TABLE alembic_version (version_num VARCHAR(32) NOT NULL)"))
-            connection.execute(text("INSERT INTO alembic_version (version_num) VALUES (:head)"),
-                               {"head": ScriptDirectory(ALEMBIC_DIR).get_current_head()})
+            connection.execute(
+                text("INSERT INTO alembic_version (version_num) VALUES (:head)"),
+                {"head": ScriptDirectory(ALEMBIC_DIR).get_current_head()},
+            )
     finally:
         engine.dispose()
 

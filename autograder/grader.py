@@ -43,8 +43,17 @@ class Grader:
         that stays on one CPU wakes no other. Grading processes take one CPU each.
     """
 
-    def __init__(self, kit: AssignmentKit, *, zygotes: Zygotes, seed: int = 0, limits: Limits = Limits(),
-                 protected_paths=(), part_seconds: float | None = None, cpu: int | None = None):
+    def __init__(
+        self,
+        kit: AssignmentKit,
+        *,
+        zygotes: Zygotes,
+        seed: int = 0,
+        limits: Limits = Limits(),
+        protected_paths=(),
+        part_seconds: float | None = None,
+        cpu: int | None = None,
+    ):
         if part_seconds is not None and not part_seconds > 0:
             raise ValueError(f"part_seconds must be a positive number of seconds, not {part_seconds!r}")
         self.kit = kit
@@ -70,8 +79,16 @@ class Grader:
     def _launch(self, name: str) -> Worker:
         """A worker for the "student" or the "reference" (its name and its origin), launched."""
         self._check_not_stopped()
-        worker = Worker(self.limits, zygotes=self.zygotes, protected_paths=self.protected_paths, seed=self.seed,
-                        name=name, preload=self.kit.preload, cpu=self.cpu, origin=name)
+        worker = Worker(
+            self.limits,
+            zygotes=self.zygotes,
+            protected_paths=self.protected_paths,
+            seed=self.seed,
+            name=name,
+            preload=self.kit.preload,
+            cpu=self.cpu,
+            origin=name,
+        )
         try:
             # The new process imports its libraries on any CPU (on this grader's own it
             # would hold up the student being graded), then moves to `cpu` itself.
@@ -114,10 +131,13 @@ class Grader:
             try:
                 self._reference, report = self._start(self.kit.reference_program, "reference")
             except WorkerError as error:
-                raise GraderError(f"the reference solution of {self.kit.name} could not start: {error.message}") from error
+                raise GraderError(
+                    f"the reference solution of {self.kit.name} could not start: {error.message}"
+                ) from error
             if report.cell_errors:
-                raise GraderError(f"the reference solution of {self.kit.name} raised while running its cells: "
-                                  f"{report.cell_errors}")
+                raise GraderError(
+                    f"the reference solution of {self.kit.name} raised while running its cells: {report.cell_errors}"
+                )
         return WorkerSession(self._reference, memo=self._reference_memo)
 
     def warm_up(self) -> None:
@@ -162,19 +182,28 @@ class Grader:
                 raise
             except Exception as error:
                 self._check_not_stopped()  # a grading cut short by stop() is abandoned, not scored
-                print(f"warning: grading {student_id} failed in the grader; the submission is scored as an "
-                      f"error:\n{traceback.format_exc()}", file=sys.stderr)
-                return ungraded(student_id, {part.grade_id: part.points for part in chosen},
-                                f"the grader could not grade this submission ({type(error).__name__}: {error}); "
-                                "your instructor can see why")
+                print(
+                    f"warning: grading {student_id} failed in the grader; the submission is scored as an "
+                    f"error:\n{traceback.format_exc()}",
+                    file=sys.stderr,
+                )
+                return ungraded(
+                    student_id,
+                    {part.grade_id: part.points for part in chosen},
+                    f"the grader could not grade this submission ({type(error).__name__}: {error}); "
+                    "your instructor can see why",
+                )
 
     def _grade(self, student_id: str, notebook: Path, chosen) -> StudentResult:
         result = StudentResult(student_id)
         try:
             program = build_program(self.kit.assignment, notebook)
         except SubmissionError as error:
-            return ungraded(student_id, {part.grade_id: part.points for part in chosen},
-                            f"the submission could not be read: {error}")
+            return ungraded(
+                student_id,
+                {part.grade_id: part.points for part in chosen},
+                f"the submission could not be read: {error}",
+            )
         for note in program.notes:
             result.add_note(note)
         files = worker_files(notebook)  # the notebook without its outputs, bounded: once, for every worker
@@ -240,8 +269,9 @@ class Grader:
         try:
             for name in part.needs:
                 if student.exists(name) is None:
-                    return PartResult(grade_id, 0.0, points, "missing",
-                                      f"{name} is not defined in your notebook; this part needs it")
+                    return PartResult(
+                        grade_id, 0.0, points, "missing", f"{name} is not defined in your notebook; this part needs it"
+                    )
             student.seed(rng.randrange(2**31))
             part.check(student, reference, rng)
         except Failed as failure:
@@ -257,20 +287,31 @@ class Grader:
         except GraderError:
             raise
         except Exception as error:  # the hidden test tripped over an answer it did not expect
-            print(f"warning: part {grade_id} raised {type(error).__name__} inside the hidden test:\n"
-                  f"{traceback.format_exc()}", file=sys.stderr)
-            return PartResult(grade_id, 0.0, points, "error",
-                              f"your agent's answers could not be used: {type(error).__name__}: {error}")
+            print(
+                f"warning: part {grade_id} raised {type(error).__name__} inside the hidden test:\n"
+                f"{traceback.format_exc()}",
+                file=sys.stderr,
+            )
+            return PartResult(
+                grade_id,
+                0.0,
+                points,
+                "error",
+                f"your agent's answers could not be used: {type(error).__name__}: {error}",
+            )
         return PartResult(grade_id, points, points, "passed", "")
 
-    def _worker_failure(self, grade_id: str, points: float, error: WorkerError, seconds: float,
-                        program: Program) -> PartResult:
+    def _worker_failure(
+        self, grade_id: str, points: float, error: WorkerError, seconds: float, program: Program
+    ) -> PartResult:
         """The verdict on a part whose requests failed with `error`."""
         if error.origin == "reference":
             raise GraderError(f"the reference failed in part {grade_id}: {error.message}") from error
         if isinstance(error, WorkerTimeout):
-            message = (f"this part did not finish within its time limit of {seconds:g} seconds "
-                       "(an endless loop, or very slow code?)")
+            message = (
+                f"this part did not finish within its time limit of {seconds:g} seconds "
+                "(an endless loop, or very slow code?)"
+            )
         elif isinstance(error, StudentException) and error.type is not None:
             message = f"your code raised {error.type}" + (f": {error.detail}" if error.detail else "")
             if error.line is not None and error.cell is not None:
@@ -314,8 +355,11 @@ def describe_origin(origin: str) -> str:
     """Where a program cell came from, in the student's words ("answer answer_sarsa"
     -> "your answer cell answer_sarsa")."""
     kind, _, name = origin.partition(" ")
-    return {"answer": f"your answer cell {name}", "given": f"the locked cell {name}",
-            "added": f"the {name} you added"}.get(kind, origin)
+    return {
+        "answer": f"your answer cell {name}",
+        "given": f"the locked cell {name}",
+        "added": f"the {name} you added",
+    }.get(kind, origin)
 
 
 @dataclass

@@ -115,5 +115,5 @@ def strip_ipython(source: str) -> tuple[str | None, list[str]]:
         removed.append(line.strip())
         body = line.rstrip("\r\n")
         indent = body[: len(body) - len(body.lstrip(" \t\f"))]
-        lines[row] = indent + REMOVED_LINE + line[len(body):]
+        lines[row] = indent + REMOVED_LINE + line[len(body) :]
     return ("".join(lines) if rows else source), removed

@@ -126,9 +126,14 @@ def scan_path(path: Path, known: list[Secret] | None = None) -> list[Leak]:
         with zipfile.ZipFile(path) as archive:
             for name in archive.namelist():
                 if Path(name).suffix in TEXT_SUFFIXES:
-                    leaks += scan_text(archive.read(name).decode("utf-8", "replace"), f"{path.name}:{name}", known,
-                                       markup=Path(name).suffix in MARKUP_SUFFIXES)
+                    leaks += scan_text(
+                        archive.read(name).decode("utf-8", "replace"),
+                        f"{path.name}:{name}",
+                        known,
+                        markup=Path(name).suffix in MARKUP_SUFFIXES,
+                    )
     elif path.suffix in TEXT_SUFFIXES:
-        leaks += scan_text(path.read_text(encoding="utf-8", errors="replace"), str(path), known,
-                           markup=path.suffix in MARKUP_SUFFIXES)
+        leaks += scan_text(
+            path.read_text(encoding="utf-8", errors="replace"), str(path), known, markup=path.suffix in MARKUP_SUFFIXES
+        )
     return leaks

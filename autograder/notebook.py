@@ -135,6 +135,7 @@ def load_assignment(source: str | Path) -> Assignment:
 
 # --- building the program ---------------------------------------------------------------
 
+
 def _describe(grade_id: str | None, position: int) -> str:
     return f"cell {position + 1}" + (f" ({grade_id})" if grade_id else "")
 

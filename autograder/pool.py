@@ -85,8 +85,16 @@ def _end_with_parent(parent_ends: list[Connection]) -> None:
         os.kill(os.getpid(), signal.SIGTERM)
 
 
-def _serve(connection: Connection, index: int, kit: AssignmentKit, cpu: int, next_position, options: dict,
-           parent_ends: list[Connection], zygotes: Zygotes) -> None:
+def _serve(
+    connection: Connection,
+    index: int,
+    kit: AssignmentKit,
+    cpu: int,
+    next_position,
+    options: dict,
+    parent_ends: list[Connection],
+    zygotes: Zygotes,
+) -> None:
     """A grading process: for each batch of (student_id, notebook) received, grade the
     submissions it takes (see `_taken`) and send back their results.
 
@@ -143,10 +151,11 @@ def _send_result(connection: Connection, position: int, student_id: str, result:
     except (_Stopped, OSError):  # told to stop, or the parent is gone: _serve's to handle
         raise
     except Exception as error:
-        print(f"warning: the result of {student_id} could not be sent back:\n{traceback.format_exc()}",
-              file=sys.stderr)
-        reason = (f"the grader could not record this submission's result ({type(error).__name__}); your "
-                  "instructor can see why")
+        print(f"warning: the result of {student_id} could not be sent back:\n{traceback.format_exc()}", file=sys.stderr)
+        reason = (
+            f"the grader could not record this submission's result ({type(error).__name__}); your "
+            "instructor can see why"
+        )
         points = {grade_id: part.max_score for grade_id, part in result.parts.items()}
         connection.send(("result", position, ungraded(student_id, points, reason)))
 
@@ -177,10 +186,21 @@ class GradingPool:
         self._next_position = context.Value("q", 0)
         for index in range(self.count):
             ours, theirs = context.Pipe()
-            process = context.Process(target=_serve,
-                                      args=(theirs, index, self.kit, cpus[index % len(cpus)], self._next_position,
-                                            self.options, [ours, *self._connections], self.zygotes),
-                                      name=f"grader-{index + 1}", daemon=True)
+            process = context.Process(
+                target=_serve,
+                args=(
+                    theirs,
+                    index,
+                    self.kit,
+                    cpus[index % len(cpus)],
+                    self._next_position,
+                    self.options,
+                    [ours, *self._connections],
+                    self.zygotes,
+                ),
+                name=f"grader-{index + 1}",
+                daemon=True,
+            )
             process.start()
             theirs.close()
             self._processes.append(process)

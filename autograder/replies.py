@@ -64,8 +64,12 @@ def is_finite_number(value: Any) -> bool:
             return False
         value = value.item()
         kind = type(value)
-    return (isinstance(value, numbers.Real) and not isinstance(value, bool) and kind.__name__ != "bool"
-            and math.isfinite(value))
+    return (
+        isinstance(value, numbers.Real)
+        and not isinstance(value, bool)
+        and kind.__name__ != "bool"
+        and math.isfinite(value)
+    )
 
 
 ANYTHING = Returns("anything", lambda value: True)
@@ -132,8 +136,9 @@ def record(fields: dict[str, Returns]) -> Returns:
     """A dict with (at least) these keys, each value accepted by its field's check."""
 
     def accepts(value) -> bool:
-        return isinstance(value, dict) and all(name in value and check.accepts(value[name])
-                                               for name, check in fields.items())
+        return isinstance(value, dict) and all(
+            name in value and check.accepts(value[name]) for name, check in fields.items()
+        )
 
     described = ", ".join(f"{name!r}: {check.what}" for name, check in fields.items())
     return Returns(f"a dict {{{described}}}", accepts)
@@ -141,8 +146,10 @@ def record(fields: dict[str, Returns]) -> Returns:
 
 def dict_of(each: Returns) -> Returns:
     """A dict (any keys) whose every value `each` accepts."""
-    return Returns(f"a dict whose values are each {each.what}",
-                   lambda value: isinstance(value, dict) and all(each.accepts(x) for x in value.values()))
+    return Returns(
+        f"a dict whose values are each {each.what}",
+        lambda value: isinstance(value, dict) and all(each.accepts(x) for x in value.values()),
+    )
 
 
 def _items(value, ndim: int) -> list | tuple | None:

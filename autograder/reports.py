@@ -52,8 +52,9 @@ def dumps(report: dict) -> str:
     The file is written again after every student; one line per student keeps it to
     json's C encoder (autograder/DESIGN.md, "The report, one student per line").
     """
-    students = ",\n".join(f"  {json.dumps(student_id)}: {json.dumps(entry)}"
-                          for student_id, entry in report["students"].items())
+    students = ",\n".join(
+        f"  {json.dumps(student_id)}: {json.dumps(entry)}" for student_id, entry in report["students"].items()
+    )
     return f'{{"assignment": {json.dumps(report["assignment"])}, "students": {{\n{students}\n}}}}\n'
 
 

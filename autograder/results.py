@@ -90,8 +90,10 @@ class StudentResult:
         many were left out, if any were."""
         if not self.notes_left_out:
             return list(self.notes)
-        return [*self.notes, f"{self.notes_left_out} more notes on your submission were left out "
-                             f"(at most {NOTES} are shown)"]
+        return [
+            *self.notes,
+            f"{self.notes_left_out} more notes on your submission were left out (at most {NOTES} are shown)",
+        ]
 
     @property
     def score(self) -> float:

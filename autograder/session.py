@@ -37,7 +37,7 @@ from .errors import BadReply
 from .replies import ANYTHING, INTEGER, NOTHING, Returns, canonical, one_of, shown, valid_action
 
 # What `exists` may answer, besides None.
-KINDS_OF_NAME = one_of(("class", "function", "other"), "None, \"class\", \"function\" or \"other\"")
+KINDS_OF_NAME = one_of(("class", "function", "other"), 'None, "class", "function" or "other"')
 
 
 @dataclass(frozen=True)
@@ -57,8 +57,9 @@ class Request:
         message: a batch of a thousand requests need not show each one)."""
         if self.text is not None:
             return self.text
-        return describe_call(self.op.get("method") or self.op.get("name"), self.op.get("args", ()),
-                             self.op.get("kwargs"))
+        return describe_call(
+            self.op.get("method") or self.op.get("name"), self.op.get("args", ()), self.op.get("kwargs")
+        )
 
 
 class Session(ABC):
@@ -80,8 +81,10 @@ class Session(ABC):
         integer the session has not answered before)."""
         handle = self._request({"op": "new", "class": class_name, "kwargs": kwargs})
         if not INTEGER.accepts(handle) or handle in self.handles:
-            raise self.bad_reply(f"building {class_name} answered the handle {shown(handle)}, "
-                                 "which is not a new object's (an integer not handed out before)")
+            raise self.bad_reply(
+                f"building {class_name} answered the handle {shown(handle)}, "
+                "which is not a new object's (an integer not handed out before)"
+            )
         self.handles.add(handle)
         return Agent(self, handle)
 
@@ -90,11 +93,13 @@ class Session(ABC):
         return self.answer(Request({"op": "function", "name": name, "args": list(args), "kwargs": kwargs}, returns))
 
     def exists(self, name: str) -> str | None:
-        """"class", "function" or "other" if the notebook defines `name`, else None."""
+        """ "class", "function" or "other" if the notebook defines `name`, else None."""
         kind = self._request({"op": "exists", "name": name})
         if kind is not None and not KINDS_OF_NAME.accepts(kind):
-            raise self.bad_reply(f"asked whether {name} is defined, the notebook answered {shown(kind)}, "
-                                 f"which is not {KINDS_OF_NAME.what}")
+            raise self.bad_reply(
+                f"asked whether {name} is defined, the notebook answered {shown(kind)}, "
+                f"which is not {KINDS_OF_NAME.what}"
+            )
         return kind
 
     def seed(self, seed: int) -> None:
@@ -110,8 +115,11 @@ class Session(ABC):
         checked against its request's `returns`."""
         replies = self._request({"op": "batch", "ops": [request.op for request in requests]})
         if not isinstance(replies, list) or len(replies) != len(requests):
-            got = (f"{len(replies)} result{'' if len(replies) == 1 else 's'}" if isinstance(replies, list)
-                   else shown(replies))
+            got = (
+                f"{len(replies)} result{'' if len(replies) == 1 else 's'}"
+                if isinstance(replies, list)
+                else shown(replies)
+            )
             raise self.bad_reply(f"a batch of {describe_batch(requests)} came back with {got}")
         return [self.checked(request, reply) for request, reply in zip(requests, replies)]
 
@@ -151,7 +159,7 @@ def describe_call(name: str, args: Sequence, kwargs: dict | None = None) -> str:
 
 
 def describe_batch(requests: Sequence[Request]) -> str:
-    """"1000 get_action calls", or "37 calls (incorporate_feedback, get_parameters)"."""
+    """ "1000 get_action calls", or "37 calls (incorporate_feedback, get_parameters)"."""
     names = list(dict.fromkeys(request.op.get("method") or request.op.get("op") for request in requests))
     if len(names) == 1:
         return f"{len(requests)} {names[0]} calls"
@@ -168,8 +176,9 @@ class Agent:
 
     def request(self, method: str, *args, returns: Returns, **kwargs) -> Request:
         """The request that calls `method(*args, **kwargs)` on the object, for `Session.batch`."""
-        return Request({"op": "call", "handle": self.handle, "method": method, "args": list(args), "kwargs": kwargs},
-                       returns)
+        return Request(
+            {"op": "call", "handle": self.handle, "method": method, "args": list(args), "kwargs": kwargs}, returns
+        )
 
     def call(self, method: str, *args, returns: Returns, **kwargs) -> Any:
         """`method(*args, **kwargs)` on the object; its result, which `returns` accepts."""
@@ -208,8 +217,9 @@ class RemoteAgent(RLAlgorithm):
         return canonical(self.agent.session.batch(requests)[-1], valid)
 
     def incorporate_feedback(self, state, action, reward, next_state, is_end):
-        self.waiting.append(self.agent.request("incorporate_feedback", state, action, reward, next_state, is_end,
-                                               returns=ANYTHING))
+        self.waiting.append(
+            self.agent.request("incorporate_feedback", state, action, reward, next_state, is_end, returns=ANYTHING)
+        )
 
     def flush(self) -> None:
         if self.waiting:

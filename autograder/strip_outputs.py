@@ -49,8 +49,12 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
 
     parser = argparse.ArgumentParser(prog="python -m autograder.strip_outputs", description=main.__doc__)
-    parser.add_argument("notebooks", nargs="+", metavar="NOTEBOOK",
-                        help="notebooks to strip of outputs, execution counts and run metadata")
+    parser.add_argument(
+        "notebooks",
+        nargs="+",
+        metavar="NOTEBOOK",
+        help="notebooks to strip of outputs, execution counts and run metadata",
+    )
     args = parser.parse_args(argv)
     for notebook in args.notebooks:
         if strip_notebook(notebook):

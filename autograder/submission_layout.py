@@ -65,6 +65,7 @@ class Tree:
 
 # --- the top level ----------------------------------------------------------------
 
+
 def from_tree(tree: Tree, assignment: str, *, is_archive: bool = False) -> list[Found]:
     """Every submission of `assignment` under `tree.root`, by the layout of its top level.
 
@@ -95,8 +96,10 @@ def course_submitted(folder: Path) -> Path | None:
         return None
     if any((folder / name).is_file() for name in COURSE_FILES):
         return submitted
-    if any(entry.is_dir() and entry.name not in COURSE_FOLDERS or entry.suffix.lower() == ".ipynb"
-           for entry in entries(folder)):
+    if any(
+        entry.is_dir() and entry.name not in COURSE_FOLDERS or entry.suffix.lower() == ".ipynb"
+        for entry in entries(folder)
+    ):
         return None
     return submitted
 
@@ -124,8 +127,13 @@ def _from_entry(tree: Tree, entry: Path, assignment: str) -> list[Found]:
     if suffix == ".ipynb":
         return [notebook_found(entry, origin, student_id)]
     if suffix == ".zip":
-        return [Found(origin, student_id, reason="a zip inside a folder of submissions is not opened: "
-                                                 "give the zip itself as a path")]
+        return [
+            Found(
+                origin,
+                student_id,
+                reason="a zip inside a folder of submissions is not opened: give the zip itself as a path",
+            )
+        ]
     if id_from_lms_name(entry.name):
         return [Found(origin, student_id, reason=NOT_A_NOTEBOOK)]
     return []
@@ -147,8 +155,12 @@ def _one_notebook_under(tree: Tree, folder: Path, student_id: str | None) -> Fou
         return Found(origin, student_id, reason=symlink_reason(links[0]))
     if len(notebooks) > 1:
         names = ", ".join(path.relative_to(folder).as_posix() for path in notebooks)
-        return Found(origin, student_id, reason=f"several notebooks ({names}); {ONE_NOTEBOOK} "
-                                                "(a folder of a whole class is given as the path itself)")
+        return Found(
+            origin,
+            student_id,
+            reason=f"several notebooks ({names}); {ONE_NOTEBOOK} "
+            "(a folder of a whole class is given as the path itself)",
+        )
     if not notebooks:
         hint = "; a zip inside a submission is not opened" if zips else ""
         return Found(origin, student_id, reason=f"it holds no notebook (.ipynb){hint}")
@@ -160,21 +172,31 @@ def notebook_found(notebook: Path, origin: str, student_id: str | None) -> Found
     if notebook.is_symlink():
         return Found(origin, student_id, reason=symlink_reason(notebook))
     if notebook.stat().st_nlink > 1:
-        return Found(origin, student_id, reason="the notebook is a hard link (one more name of a file "
-                                                "elsewhere); submit a copy of the file itself")
+        return Found(
+            origin,
+            student_id,
+            reason="the notebook is a hard link (one more name of a file elsewhere); submit a copy of the file itself",
+        )
     if student_id is None:
-        return Found(origin, None, reason="its name says whose it is not: name it <student_id>.ipynb, put it "
-                                          "in a folder named after the student, or give the notebook on its "
-                                          "own with the student's id (--student)")
+        return Found(
+            origin,
+            None,
+            reason="its name says whose it is not: name it <student_id>.ipynb, put it "
+            "in a folder named after the student, or give the notebook on its "
+            "own with the student's id (--student)",
+        )
     return Found(origin, student_id, notebook=notebook)
 
 
 def symlink_reason(path: Path) -> str:
-    return (f"{path.name} is a symbolic link, which could point at any file on the grader's machine; "
-            "links are not followed: submit the file itself")
+    return (
+        f"{path.name} is a symbolic link, which could point at any file on the grader's machine; "
+        "links are not followed: submit the file itself"
+    )
 
 
 # --- nbgrader's layout ------------------------------------------------------------
+
 
 def from_submitted(tree: Tree, submitted: Path, assignment: str) -> list[Found]:
     """One submission for every `<id>/<assignment>/` folder of nbgrader's `submitted`; a
@@ -196,12 +218,18 @@ def student_notebook(tree: Tree, folder: Path, assignment: str, student_id: str 
     `<assignment>.ipynb`, or else the only notebook there (a student who renamed it);
     several others are not graded. Empty when the folder holds no notebook."""
     expected = folder / f"{assignment}.ipynb"
-    candidates = [path for path in entries(folder)
-                  if path.suffix.lower() == ".ipynb" and (path.is_symlink() or path.is_file())]
+    candidates = [
+        path for path in entries(folder) if path.suffix.lower() == ".ipynb" and (path.is_symlink() or path.is_file())
+    ]
     if expected in candidates:
         candidates = [expected]
     if len(candidates) > 1:
         names = ", ".join(path.name for path in candidates)
-        return [Found(tree.origin(folder), student_id,
-                      reason=f"several notebooks and none is {expected.name}: {names}; {ONE_NOTEBOOK}")]
+        return [
+            Found(
+                tree.origin(folder),
+                student_id,
+                reason=f"several notebooks and none is {expected.name}: {names}; {ONE_NOTEBOOK}",
+            )
+        ]
     return [notebook_found(path, tree.origin(path), student_id) for path in candidates]

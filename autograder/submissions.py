@@ -111,6 +111,7 @@ class Submissions(list):
 
 # --- the two entry points ---------------------------------------------------------
 
+
 @contextmanager
 def open_submissions(
     assignment: str,
@@ -151,13 +152,17 @@ def collect(
     if paths:
         alone = len(paths) == 1 and Path(paths[0]).suffix.lower() == ".ipynb"
         owner = student if alone else None  # a notebook on its own is theirs, whatever its name
-        found = [replace(item, found_in=_found_in(Path(path), workdir))
-                 for path in paths for item in _from_path(Path(path), assignment, workdir, owner)]
+        found = [
+            replace(item, found_in=_found_in(Path(path), workdir))
+            for path in paths
+            for item in _from_path(Path(path), assignment, workdir, owner)
+        ]
         if alone and found[0].student_id is None:
             raise SubmissionPathError(f"cannot tell whose notebook {found[0].origin} is: {found[0].reason}")
     else:
-        found = [replace(item, found_in=course_dir / "submitted")
-                 for item in _from_course(course_dir, assignment, student)]
+        found = [
+            replace(item, found_in=course_dir / "submitted") for item in _from_course(course_dir, assignment, student)
+        ]
     if student is not None:
         found = _only(found, student)
     return _split_duplicates(found)
@@ -194,9 +199,14 @@ def _split_duplicates(found: list[Found]) -> Submissions:
         same = by_id[item.student_id.casefold()] if item.notebook is not None else [item]
         if len(same) > 1:
             others = " and ".join(other.origin for other in same if other is not item)
-            not_graded.append(NotGraded(item.origin, item.student_id,
-                                        f"two submissions for student {item.student_id!r}: this one and {others}; "
-                                        "keep one (for a resubmission, the latest) and grade again"))
+            not_graded.append(
+                NotGraded(
+                    item.origin,
+                    item.student_id,
+                    f"two submissions for student {item.student_id!r}: this one and {others}; "
+                    "keep one (for a resubmission, the latest) and grade again",
+                )
+            )
         elif item.notebook is None:
             not_graded.append(NotGraded(item.origin, item.student_id, item.reason))
         else:
@@ -205,6 +215,7 @@ def _split_duplicates(found: list[Found]) -> Submissions:
 
 
 # --- paths ------------------------------------------------------------------------
+
 
 def _from_path(path: Path, assignment: str, workdir: Path | None, owner: str | None) -> list[Found]:
     """The submissions at one path given; owner: the id of a notebook given alone, if known."""
@@ -238,6 +249,7 @@ def _nonempty(found: list[Found], where: Path | str) -> list[Found]:
 
 # --- nbgrader's layout ------------------------------------------------------------
 
+
 def _from_course(course_dir: Path, assignment: str, student: str | None) -> list[Found]:
     """nbgrader's `<course>/submitted/`, or only `student`'s folder in it."""
     submitted = course_dir / "submitted"
@@ -259,6 +271,7 @@ def _from_course(course_dir: Path, assignment: str, student: str | None) -> list
 
 
 # --- zips -------------------------------------------------------------------------
+
 
 def _from_zip(archive: Path, assignment: str, workdir: Path | None) -> list[Found]:
     if workdir is None:

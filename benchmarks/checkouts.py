@@ -55,23 +55,46 @@ def main(argv=None) -> int:
             for workers in WORKER_COUNTS:
                 for side in order:
                     name = f"{side}-{workers}w-{repeat + 1}"
-                    print(f"[{repeat + 1}/{args.repeats}] {side} checkout, {workers} worker(s) ...", end=" ", flush=True)
-                    seconds[side, workers].append(run(
-                        [pythons[side], "-m", "autograder", "grade", ASSIGNMENT, tmp / "submitted", "--course",
-                         tmp / name, "--workers", workers, "--json", tmp / f"{name}.json"],
-                        cwd=tmp, env=None, log=tmp / f"{name}.log", what=f"the {side} checkout's grader"))
+                    print(
+                        f"[{repeat + 1}/{args.repeats}] {side} checkout, {workers} worker(s) ...", end=" ", flush=True
+                    )
+                    seconds[side, workers].append(
+                        run(
+                            [
+                                pythons[side],
+                                "-m",
+                                "autograder",
+                                "grade",
+                                ASSIGNMENT,
+                                tmp / "submitted",
+                                "--course",
+                                tmp / name,
+                                "--workers",
+                                workers,
+                                "--json",
+                                tmp / f"{name}.json",
+                            ],
+                            cwd=tmp,
+                            env=None,
+                            log=tmp / f"{name}.log",
+                            what=f"the {side} checkout's grader",
+                        )
+                    )
                     given[name] = scores(tmp / f"{name}.json")
                     print(f"{seconds[side, workers][-1]:.1f} s", flush=True)
         print(f"\nmedian of {args.repeats} run(s), {args.submissions} submissions")
         for workers in WORKER_COUNTS:
             this, other = seconds["this", workers], seconds["other", workers]
             rounds = ", ".join(f"{a / b:.2f}" for a, b in zip(this, other))
-            print(f"{workers} worker(s): this {statistics.median(this):.1f} s, other {statistics.median(other):.1f} s; "
-                  f"time ratio this / other: {statistics.median(this) / statistics.median(other):.3f} "
-                  f"(rounds: {rounds})")
+            print(
+                f"{workers} worker(s): this {statistics.median(this):.1f} s, other {statistics.median(other):.1f} s; "
+                f"time ratio this / other: {statistics.median(this) / statistics.median(other):.3f} "
+                f"(rounds: {rounds})"
+            )
         first = next(iter(given.values()))
-        disagreements = sorted({student for run_scores in given.values() for student in first
-                                if run_scores.get(student) != first[student]})
+        disagreements = sorted(
+            {student for run_scores in given.values() for student in first if run_scores.get(student) != first[student]}
+        )
         if disagreements:
             print(f"the checkouts' scores differ for: {', '.join(disagreements)}")
             return 1

@@ -58,6 +58,7 @@ QUIET = {"MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1", "PATH": os.environ.get("PA
 
 # ---------------------------------------------------------------- reporting
 
+
 def median(values) -> float:
     return statistics.median(values)
 
@@ -74,8 +75,9 @@ def interleaved(repeats: int, **ways) -> dict[str, list[float]]:
     return times
 
 
-def show(title: str, times: dict[str, list[float]], *, unit: float = 1.0, unit_name: str = "s",
-         baseline: str | None = None) -> dict[str, float]:
+def show(
+    title: str, times: dict[str, list[float]], *, unit: float = 1.0, unit_name: str = "s", baseline: str | None = None
+) -> dict[str, float]:
     """Print the median of each way (in `unit_name`) and its ratio to `baseline` (the first way)."""
     medians = {name: median(values) for name, values in times.items()}
     baseline = baseline or next(iter(medians))
@@ -99,8 +101,11 @@ def wall(function) -> float:
 
 def fresh(code: str, env: dict | None = None) -> float:
     """Wall seconds of a fresh `python -I -B -c code`, start and end included."""
-    return wall(lambda: subprocess.run([PYTHON, "-I", "-B", "-c", code], check=True, env=env or QUIET,
-                                       stdout=subprocess.DEVNULL))
+    return wall(
+        lambda: subprocess.run(
+            [PYTHON, "-I", "-B", "-c", code], check=True, env=env or QUIET, stdout=subprocess.DEVNULL
+        )
+    )
 
 
 def timed_inside(code: str, setup: str = "") -> float:
@@ -112,19 +117,26 @@ def timed_inside(code: str, setup: str = "") -> float:
 
 # ---------------------------------------------------------------- sandbox sections
 
+
 def zygote(repeats: int) -> None:
     from autograder.sandbox import Limits, Worker, Zygotes
 
     with Zygotes() as zygotes:
         for name, preload in (("tables", TABLES), ("torch", TORCH)):
+
             def forked():
                 with Worker(Limits(), zygotes=zygotes, preload=preload, name="bench") as worker:
                     return wall(lambda: worker.start(["pass"]))
 
             forked()  # the zygote's own start and imports are paid once per command, not per worker
             imports = "; ".join(f"import {module}" for module in preload)
-            times = interleaved(heavy(repeats), **{f"worker forked by the zygote ({name})": forked,
-                                            f"fresh interpreter importing them ({name})": lambda: fresh(imports)})
+            times = interleaved(
+                heavy(repeats),
+                **{
+                    f"worker forked by the zygote ({name})": forked,
+                    f"fresh interpreter importing them ({name})": lambda: fresh(imports),
+                },
+            )
             show(f"zygote: a new worker with the {name} preload {preload}", times, unit=1e-3, unit_name="ms")
 
 
@@ -162,8 +174,13 @@ def cpus(repeats: int, count: int = 2000) -> None:
         with Zygotes() as zygotes:
             same, other = _function_worker(zygotes, mine[0]), _function_worker(zygotes, mine[1])
             try:
-                times = interleaved(repeats, **{"worker on the grader's CPU": lambda: _round_trips(same, count),
-                                                "worker on the other CPU": lambda: _round_trips(other, count)})
+                times = interleaved(
+                    repeats,
+                    **{
+                        "worker on the grader's CPU": lambda: _round_trips(same, count),
+                        "worker on the other CPU": lambda: _round_trips(other, count),
+                    },
+                )
             finally:
                 same.close()
                 other.close()
@@ -182,18 +199,22 @@ def batching(repeats: int, steps: int = 2000) -> None:
         with Zygotes() as zygotes:
             worker = _function_worker(zygotes, mine[0])
             try:
-                times = interleaved(repeats, **{
-                    "feedback and get_action, two round trips": lambda: _round_trips(worker, 2 * steps),
-                    "feedback with the next get_action, one batch": lambda: _round_trips(worker, steps, True)})
+                times = interleaved(
+                    repeats,
+                    **{
+                        "feedback and get_action, two round trips": lambda: _round_trips(worker, 2 * steps),
+                        "feedback with the next get_action, one batch": lambda: _round_trips(worker, steps, True),
+                    },
+                )
             finally:
                 worker.close()
     finally:
         os.sched_setaffinity(0, before)
-    show(f"batching: one step of a rollout (median of {repeats} x {steps})", times, unit=steps * 1e-6,
-         unit_name="us")
+    show(f"batching: one step of a rollout (median of {repeats} x {steps})", times, unit=steps * 1e-6, unit_name="us")
 
 
 # ---------------------------------------------------------------- the grader's own work
+
 
 def _grader_work(rounds: int = 300) -> None:
     """What a grading process computes between round trips: requests encoded, replies decoded."""
@@ -237,9 +258,14 @@ def processes(repeats: int) -> None:
         return seconds
 
     _grader_work(10)  # imports
-    times = interleaved(repeats, **{"one copy of the work alone": lambda: wall(_grader_work),
-                                    "two copies on two threads": on_threads,
-                                    "two copies on two processes": on_processes})
+    times = interleaved(
+        repeats,
+        **{
+            "one copy of the work alone": lambda: wall(_grader_work),
+            "two copies on two threads": on_threads,
+            "two copies on two processes": on_processes,
+        },
+    )
     show("processes: the grader's work twice over (wall time)", times)
     for name, shares in busy.items():
         print(f"  CPUs busy at once, {name}: {median(shares):.2f} (CPU seconds per second)")
@@ -259,9 +285,13 @@ KEEP_OUT_RFC = 'import sys\nsys.modules.setdefault("rfc3987_syntax", None)'
 
 
 def nbgrader(repeats: int) -> None:
-    times = interleaved(heavy(repeats), **{
-        "import nbgrader.utils": lambda: timed_inside("import nbgrader.utils", KEEP_OUT_RFC),
-        "its utils.py loaded on its own": lambda: timed_inside(LOAD_UTILS_ALONE, KEEP_OUT_RFC)})
+    times = interleaved(
+        heavy(repeats),
+        **{
+            "import nbgrader.utils": lambda: timed_inside("import nbgrader.utils", KEEP_OUT_RFC),
+            "its utils.py loaded on its own": lambda: timed_inside(LOAD_UTILS_ALONE, KEEP_OUT_RFC),
+        },
+    )
     show("nbgrader: the cell predicates, imported in a fresh interpreter", times)
 
 
@@ -289,10 +319,16 @@ def ipython(repeats: int) -> None:
 
     cells = _course_cells()
     small, large = magic_lines_in_brackets(5000), magic_lines_in_brackets(20000)
-    times = interleaved(repeats, **{
-        f"a course cell (mean of {len(cells)})": lambda: _cpu(lambda: [strip_ipython(c) for c in cells]) / len(cells),
-        "worst case, 5,000 lines, per line": lambda: _cpu(lambda: strip_ipython(small)) / 5000,
-        "worst case, 20,000 lines, per line": lambda: _cpu(lambda: strip_ipython(large)) / 20000})
+    times = interleaved(
+        repeats,
+        **{
+            f"a course cell (mean of {len(cells)})": lambda: (
+                _cpu(lambda: [strip_ipython(c) for c in cells]) / len(cells)
+            ),
+            "worst case, 5,000 lines, per line": lambda: _cpu(lambda: strip_ipython(small)) / 5000,
+            "worst case, 20,000 lines, per line": lambda: _cpu(lambda: strip_ipython(large)) / 20000,
+        },
+    )
     medians = show("ipython: stripping IPython syntax (CPU time)", times, unit=1e-6, unit_name="us")
     per_mib = medians["worst case, 20,000 lines, per line"] * 20000 / (len(large) / 2**20)
     print(f"  worst case: {per_mib:.2f} s per MiB of magic-looking lines in brackets")
@@ -303,15 +339,20 @@ def ipython(repeats: int) -> None:
         return
     manager = TransformerManager()
     magics = {n: "".join(f"%magic{i}\n" for i in range(n)) for n in (100, 200)}
-    times = interleaved(repeats, **{
-        "this module, 100 magic lines": lambda: _cpu(lambda: strip_ipython(magics[100])),
-        "this module, 200 magic lines": lambda: _cpu(lambda: strip_ipython(magics[200])),
-        "IPython's transformer, 100 magic lines": lambda: _cpu(lambda: manager.transform_cell(magics[100])),
-        "IPython's transformer, 200 magic lines": lambda: _cpu(lambda: manager.transform_cell(magics[200]))})
+    times = interleaved(
+        repeats,
+        **{
+            "this module, 100 magic lines": lambda: _cpu(lambda: strip_ipython(magics[100])),
+            "this module, 200 magic lines": lambda: _cpu(lambda: strip_ipython(magics[200])),
+            "IPython's transformer, 100 magic lines": lambda: _cpu(lambda: manager.transform_cell(magics[100])),
+            "IPython's transformer, 200 magic lines": lambda: _cpu(lambda: manager.transform_cell(magics[200])),
+        },
+    )
     show("ipython: a cell of real line magics (CPU time)", times, unit=1e-3, unit_name="ms")
 
 
 # ---------------------------------------------------------------- the decoder
+
 
 def decoding(repeats: int, count: int = 80_000) -> None:
     import json
@@ -330,16 +371,21 @@ def decoding(repeats: int, count: int = 80_000) -> None:
         except wire.ProtocolError:
             pass
 
-    times = interleaved(repeats, **{
-        f"{count:,} distinct keys": lambda: _cpu(lambda: wire.loads(plain)),
-        f"{count:,} keys, {group} per hash value (the cap)": lambda: _cpu(lambda: wire.loads(grouped)),
-        "4,000 keys of one hash: refused": lambda: _cpu(refusal),
-        "2,000 keys of one hash, set() without a cap": lambda: _cpu(lambda: set(one_hash[2000])),
-        "4,000 keys of one hash, set() without a cap": lambda: _cpu(lambda: set(one_hash[4000]))})
+    times = interleaved(
+        repeats,
+        **{
+            f"{count:,} distinct keys": lambda: _cpu(lambda: wire.loads(plain)),
+            f"{count:,} keys, {group} per hash value (the cap)": lambda: _cpu(lambda: wire.loads(grouped)),
+            "4,000 keys of one hash: refused": lambda: _cpu(refusal),
+            "2,000 keys of one hash, set() without a cap": lambda: _cpu(lambda: set(one_hash[2000])),
+            "4,000 keys of one hash, set() without a cap": lambda: _cpu(lambda: set(one_hash[4000])),
+        },
+    )
     show("decoding: a $set (CPU time)", times, unit=1e-3, unit_name="ms")
 
 
 # ---------------------------------------------------------------- the gradebook
+
 
 def _toy_source(folder: Path) -> Path:
     import nbformat
@@ -347,14 +393,23 @@ def _toy_source(folder: Path) -> Path:
 
     def cell(source, grade_id, **flags):
         made = new_code_cell(source)
-        made.metadata["nbgrader"] = {"grade": False, "solution": False, "locked": False, "grade_id": grade_id,
-                                     "schema_version": 3, **flags}
+        made.metadata["nbgrader"] = {
+            "grade": False,
+            "solution": False,
+            "locked": False,
+            "grade_id": grade_id,
+            "schema_version": 3,
+            **flags,
+        }
         return made
 
-    notebook = new_notebook(cells=[
-        cell("import math", "given", locked=True),
-        cell("def f(x):\n    ### BEGIN SOLUTION\n    return x\n    ### END SOLUTION", "answer", solution=True),
-        *[cell(f"assert f({i}) == {i}", f"q{i}", grade=True, locked=True, points=1) for i in range(1, 6)]])
+    notebook = new_notebook(
+        cells=[
+            cell("import math", "given", locked=True),
+            cell("def f(x):\n    ### BEGIN SOLUTION\n    return x\n    ### END SOLUTION", "answer", solution=True),
+            *[cell(f"assert f({i}) == {i}", f"q{i}", grade=True, locked=True, points=1) for i in range(1, 6)],
+        ]
+    )
     notebook.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
     path = folder / "toy.ipynb"
     nbformat.write(notebook, path)
@@ -378,21 +433,24 @@ def recorder(repeats: int, students: int = 20) -> None:
 
         def one_recorder():
             todo = results()
+
             def run():
                 with gradebook.Recorder(db, assignment="toy", notebook="toy", source=source) as rec:
                     for result in todo:
                         rec.record(result)
+
             return wall(run)
 
         def connection_each():
             todo = results()
-            return wall(lambda: [gradebook.record(r, assignment="toy", notebook="toy", source=source, db_url=db)
-                                 for r in todo])
+            return wall(
+                lambda: [gradebook.record(r, assignment="toy", notebook="toy", source=source, db_url=db) for r in todo]
+            )
 
-        times = interleaved(repeats, **{"a connection for each student": connection_each,
-                                        "one Recorder for them all": one_recorder})
-    show(f"recorder: one student of {students} into nbgrader's gradebook", times, unit=students * 1e-3,
-         unit_name="ms")
+        times = interleaved(
+            repeats, **{"a connection for each student": connection_each, "one Recorder for them all": one_recorder}
+        )
+    show(f"recorder: one student of {students} into nbgrader's gradebook", times, unit=students * 1e-3, unit_name="ms")
 
 
 def report(repeats: int, students: int = 300) -> None:
@@ -401,16 +459,24 @@ def report(repeats: int, students: int = 300) -> None:
     from autograder import reports
     from autograder.results import PartResult, StudentResult
 
-    parts = {f"q{i}": PartResult(f"q{i}", 0.0, 2.0, "failed", "the action frequencies differ " * 4)
-             for i in range(1, 6)}
-    document = {"assignment": "ps1_mdp_review",
-                "students": {f"student{i:04}": reports.student_entry(StudentResult(f"student{i:04}", parts=parts))
-                             for i in range(students)}}
-    times = interleaved(repeats, **{
-        "one student per line (reports.dumps)": lambda: _cpu(lambda: reports.dumps(document), 10),
-        "json.dumps(indent=2)": lambda: _cpu(lambda: json.dumps(document, indent=2), 10)})
-    show(f"report: the report file of a class of {students}, written once (CPU time)", times, unit=1e-3,
-         unit_name="ms")
+    parts = {
+        f"q{i}": PartResult(f"q{i}", 0.0, 2.0, "failed", "the action frequencies differ " * 4) for i in range(1, 6)
+    }
+    document = {
+        "assignment": "ps1_mdp_review",
+        "students": {
+            f"student{i:04}": reports.student_entry(StudentResult(f"student{i:04}", parts=parts))
+            for i in range(students)
+        },
+    }
+    times = interleaved(
+        repeats,
+        **{
+            "one student per line (reports.dumps)": lambda: _cpu(lambda: reports.dumps(document), 10),
+            "json.dumps(indent=2)": lambda: _cpu(lambda: json.dumps(document, indent=2), 10),
+        },
+    )
+    show(f"report: the report file of a class of {students}, written once (CPU time)", times, unit=1e-3, unit_name="ms")
 
 
 # ---------------------------------------------------------------- the command's start-up
@@ -424,24 +490,48 @@ def startup(repeats: int) -> None:
     if importlib.util.find_spec("rfc3987_syntax") is None:
         print("\nstartup: rfc3987_syntax is not installed here; the sys.modules entry skips nothing")
     else:
-        times = interleaved(heavy(repeats), **{
-            "import nbformat": lambda: timed_inside("import nbformat"),
-            "import nbformat, rfc3987_syntax kept out": lambda: timed_inside("import nbformat", KEEP_OUT_RFC)})
+        times = interleaved(
+            heavy(repeats),
+            **{
+                "import nbformat": lambda: timed_inside("import nbformat"),
+                "import nbformat, rfc3987_syntax kept out": lambda: timed_inside("import nbformat", KEEP_OUT_RFC),
+            },
+        )
         show("startup: nbformat (and jsonschema) imported in a fresh interpreter", times)
-    times = interleaved(heavy(repeats), **{
-        "torch and nbgrader, interpreter's tear-down": lambda: fresh(KEEP_OUT_RFC + "\n" + TEARDOWN),
-        "torch and nbgrader, os._exit": lambda: fresh(KEEP_OUT_RFC + "\n" + TEARDOWN + "import os; os._exit(0)")})
+    times = interleaved(
+        heavy(repeats),
+        **{
+            "torch and nbgrader, interpreter's tear-down": lambda: fresh(KEEP_OUT_RFC + "\n" + TEARDOWN),
+            "torch and nbgrader, os._exit": lambda: fresh(KEEP_OUT_RFC + "\n" + TEARDOWN + "import os; os._exit(0)"),
+        },
+    )
     show("startup: a whole interpreter that imported torch and nbgrader", times)
     light = "from autograder import bounds, config, export, feedback, reports, results, sandbox, submissions"
-    times = interleaved(heavy(repeats), **{
-        "the command's own imports (light modules)": lambda: timed_inside(light, KEEP_OUT_RFC),
-        "autograder.grader (ps1's kit: no torch yet)": lambda: timed_inside("import autograder.grader", KEEP_OUT_RFC),
-        "autograder.gradebook (nbgrader)": lambda: timed_inside("import autograder.gradebook", KEEP_OUT_RFC)})
+    times = interleaved(
+        heavy(repeats),
+        **{
+            "the command's own imports (light modules)": lambda: timed_inside(light, KEEP_OUT_RFC),
+            "autograder.grader (ps1's kit: no torch yet)": lambda: timed_inside(
+                "import autograder.grader", KEEP_OUT_RFC
+            ),
+            "autograder.gradebook (nbgrader)": lambda: timed_inside("import autograder.gradebook", KEEP_OUT_RFC),
+        },
+    )
     show("startup: imports in a fresh interpreter", times)
 
 
-SECTIONS = {"zygote": zygote, "cpus": cpus, "batching": batching, "processes": processes, "nbgrader": nbgrader,
-            "ipython": ipython, "decoding": decoding, "recorder": recorder, "report": report, "startup": startup}
+SECTIONS = {
+    "zygote": zygote,
+    "cpus": cpus,
+    "batching": batching,
+    "processes": processes,
+    "nbgrader": nbgrader,
+    "ipython": ipython,
+    "decoding": decoding,
+    "recorder": recorder,
+    "report": report,
+    "startup": startup,
+}
 
 
 def main() -> int:
@@ -449,9 +539,11 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=5, help="measurements of each way, taken in turn")
     parser.add_argument("--only", nargs="+", choices=list(SECTIONS), help="run these sections only")
     args = parser.parse_args()
-    print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {len(os.sched_getaffinity(0))} CPUs, "
-          f"Python {sys.version.split()[0]}, as uid {os.geteuid()}, load average {os.getloadavg()[0]:.1f}; "
-          f"medians of {args.repeats}, ratio to the first")
+    print(
+        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {len(os.sched_getaffinity(0))} CPUs, "
+        f"Python {sys.version.split()[0]}, as uid {os.geteuid()}, load average {os.getloadavg()[0]:.1f}; "
+        f"medians of {args.repeats}, ratio to the first"
+    )
     began = time.perf_counter()
     for name in args.only or SECTIONS:
         SECTIONS[name](args.repeats)

@@ -85,6 +85,7 @@ class Measurement:
 
 # --- the tools ------------------------------------------------------------------------
 
+
 def find_tool(name: str) -> Path:
     """`name` next to this Python (a virtualenv's bin/), else on PATH."""
     beside = Path(sys.executable).parent / name
@@ -117,26 +118,33 @@ def run(command: list, *, cwd: Path, env: dict, log: Path, what: str) -> float:
     start = time.perf_counter()
     with log.open("w") as out:
         try:
-            completed = subprocess.run([str(c) for c in command], cwd=cwd, env=env, stdout=out,
-                                       stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+            completed = subprocess.run(
+                [str(c) for c in command],
+                cwd=cwd,
+                env=env,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+            )
         except OSError as error:
             raise BenchmarkError(f"{what} could not be started: {error}") from None
     seconds = time.perf_counter() - start
     if completed.returncode != 0:
         tail = "\n".join(log.read_text(errors="replace").splitlines()[-LOG_TAIL_LINES:])
-        raise BenchmarkError(f"{what} failed with exit status {completed.returncode}; the end of its output "
-                             f"({log}):\n{tail}")
+        raise BenchmarkError(
+            f"{what} failed with exit status {completed.returncode}; the end of its output ({log}):\n{tail}"
+        )
     return seconds
 
 
 # --- the course -----------------------------------------------------------------------
 
-NBGRADER_CONFIG = '''\
+NBGRADER_CONFIG = """\
 # The benchmark's own nbgrader course: everything lives in this folder.
 c = get_config()
 c.CourseDirectory.root = {root!r}
 c.CourseDirectory.db_url = {db_url!r}
-'''
+"""
 
 
 def make_course(root: Path, nbgrader: Path, env: dict, source: Path) -> tuple[str, str]:
@@ -148,8 +156,13 @@ def make_course(root: Path, nbgrader: Path, env: dict, source: Path) -> tuple[st
     shutil.copyfile(source, root / "source" / ASSIGNMENT / f"{ASSIGNMENT}.ipynb")
     # nbgrader adds ".py" when it checks that the config file exists (see autograder/nbgrader_config.py).
     config_option = f"--JupyterApp.config_file={root / 'nbgrader_config'}"
-    run([nbgrader, "generate_assignment", ASSIGNMENT, config_option], cwd=root, env=env,
-        log=root / "generate_assignment.log", what="nbgrader generate_assignment")
+    run(
+        [nbgrader, "generate_assignment", ASSIGNMENT, config_option],
+        cwd=root,
+        env=env,
+        log=root / "generate_assignment.log",
+        what="nbgrader generate_assignment",
+    )
     release = root / "release" / ASSIGNMENT / f"{ASSIGNMENT}.ipynb"
     if not release.is_file():
         raise BenchmarkError(f"nbgrader generate_assignment did not write {release}")
@@ -191,6 +204,7 @@ def make_submissions(root: Path, count: int, release: Path) -> list[Student]:
 
 # --- the two graders ------------------------------------------------------------------
 
+
 def nbgrader_scores(course: Path, db_url: str, students: list[Student]) -> dict:
     """Every part's auto score in plain nbgrader's gradebook, with what its test cell
     raised in the autograded notebook (if anything)."""
@@ -226,8 +240,9 @@ def cell_errors(notebook: Path) -> dict[str, str]:
         grade_id = cell.get("metadata", {}).get("nbgrader", {}).get("grade_id")
         for output in cell.get("outputs", []):
             if output.get("output_type") == "error":
-                where = "hidden" if "run_hidden_part" in ANSI.sub("", "\n".join(output.get("traceback", []))) \
-                    else "public"
+                where = (
+                    "hidden" if "run_hidden_part" in ANSI.sub("", "\n".join(output.get("traceback", []))) else "public"
+                )
                 errors[grade_id] = f"{where} test raised {output.get('ename')}: {output.get('evalue', '')}"
     return errors
 
@@ -236,8 +251,10 @@ def our_scores(report: Path) -> dict:
     """Every part's score in the grader's --json report."""
     document = json.loads(report.read_text())
     return {
-        student: {part: (info["score"], info["max_score"], f"{info['status']}: {info['message']}")
-                  for part, info in result["parts"].items()}
+        student: {
+            part: (info["score"], info["max_score"], f"{info['status']}: {info['message']}")
+            for part, info in result["parts"].items()
+        }
         for student, result in document["students"].items()
     }
 
@@ -258,13 +275,19 @@ def measure(args, tmp: Path, count: int, students: list[Student]) -> list[Measur
     print(f"grading {len(students)} submissions of {ASSIGNMENT} ({counts}), {args.repeats} time(s) each", flush=True)
 
     plain = Measurement("plain nbgrader autograde")
-    ours = {workers: Measurement(f"this grader, {workers} worker{'s' if workers > 1 else ''}")
-            for workers in WORKER_COUNTS}
+    ours = {
+        workers: Measurement(f"this grader, {workers} worker{'s' if workers > 1 else ''}") for workers in WORKER_COUNTS
+    }
     for repeat in range(args.repeats):
         tag = f"[{repeat + 1}/{args.repeats}]"
         print(f"{tag} {plain.label} ...", end=" ", flush=True)
-        seconds = run([nbgrader, "autograde", ASSIGNMENT, "--force", config_option], cwd=course, env=env,
-                      log=tmp / f"nbgrader-{repeat + 1}.log", what="nbgrader autograde")
+        seconds = run(
+            [nbgrader, "autograde", ASSIGNMENT, "--force", config_option],
+            cwd=course,
+            env=env,
+            log=tmp / f"nbgrader-{repeat + 1}.log",
+            what="nbgrader autograde",
+        )
         plain.seconds.append(seconds)
         plain.scores.append(nbgrader_scores(course, db_url, students))
         print(f"{seconds:.1f} s", flush=True)
@@ -273,9 +296,26 @@ def measure(args, tmp: Path, count: int, students: list[Student]) -> list[Measur
             name = f"ours-{workers}w-{repeat + 1}"
             report = tmp / f"{name}.json"
             log = tmp / f"{name}.log"
-            seconds = run([sys.executable, "-m", "autograder", "grade", ASSIGNMENT, course / "submitted",
-                           "--course", tmp / name, "--workers", workers, "--json", report],
-                          cwd=tmp, env=env, log=log, what=f"python -m autograder grade --workers {workers}")
+            seconds = run(
+                [
+                    sys.executable,
+                    "-m",
+                    "autograder",
+                    "grade",
+                    ASSIGNMENT,
+                    course / "submitted",
+                    "--course",
+                    tmp / name,
+                    "--workers",
+                    workers,
+                    "--json",
+                    report,
+                ],
+                cwd=tmp,
+                env=env,
+                log=log,
+                what=f"python -m autograder grade --workers {workers}",
+            )
             measurement.seconds.append(seconds)
             measurement.scores.append(our_scores(report))
             print(f"{seconds:.1f} s", flush=True)
@@ -286,11 +326,13 @@ def measure(args, tmp: Path, count: int, students: list[Student]) -> list[Measur
 
 # --- the report -----------------------------------------------------------------------
 
+
 def print_times(measurements: list[Measurement], count: int, repeats: int) -> None:
     plain, one, two = measurements
     print()
-    print(f"median of {repeats} run(s), {count} submissions, {os.cpu_count()} cores, "
-          f"Python {platform.python_version()}")
+    print(
+        f"median of {repeats} run(s), {count} submissions, {os.cpu_count()} cores, Python {platform.python_version()}"
+    )
     width = max(len(m.label) for m in measurements)
     print(f"{'':<{width}}  {'seconds':>8}  {'submissions/s':>13}")
     for m in measurements:
@@ -338,8 +380,14 @@ def differences(a: dict, b: dict, students: list[Student]) -> list[tuple[str, st
         mine, theirs = a.get(sid), b.get(sid)
         if mine is None or theirs is None:
             if (mine is None) != (theirs is None):
-                found.append((sid, "(all)", (None, None, "not graded" if mine is None else None),
-                              (None, None, "not graded" if theirs is None else None)))
+                found.append(
+                    (
+                        sid,
+                        "(all)",
+                        (None, None, "not graded" if mine is None else None),
+                        (None, None, "not graded" if theirs is None else None),
+                    )
+                )
             continue
         for part in dict.fromkeys([*theirs, *mine]):
             x, y = mine.get(part, (None, None, "no such part")), theirs.get(part, (None, None, "no such part"))
@@ -360,8 +408,10 @@ def print_scores(measurements: list[Measurement], students: list[Student], table
     for student in students if table else ():
         sid = student.student_id
         what = student.kind + (f": {student.detail}" if student.detail else "")
-        print(f"{sid:<{width}}  {total(plain.scores[0].get(sid)):>10}  {total(one.scores[0].get(sid)):>10}  "
-              f"{total(two.scores[0].get(sid)):>10}  {what}")
+        print(
+            f"{sid:<{width}}  {total(plain.scores[0].get(sid)):>10}  {total(one.scores[0].get(sid)):>10}  "
+            f"{total(two.scores[0].get(sid)):>10}  {what}"
+        )
 
     problems, explained = [], []
     for m in measurements:
@@ -371,8 +421,11 @@ def print_scores(measurements: list[Measurement], students: list[Student], table
     for sid, part, x, y in differences(two.scores[0], one.scores[0], students):
         problems.append(f"{sid} {part}: {two.label} gave {x[0]}, {one.label} {y[0]} ({x[2] or ''} / {y[2] or ''})")
     for sid, part, x, y in differences(plain.scores[0], one.scores[0], students):
-        line = f"{sid} {part}: plain nbgrader {x[0]:g} ({x[2] or 'passed'}); this grader {y[0]:g} ({y[2]})" \
-            if x[0] is not None and y[0] is not None else f"{sid} {part}: plain nbgrader {x}, this grader {y}"
+        line = (
+            f"{sid} {part}: plain nbgrader {x[0]:g} ({x[2] or 'passed'}); this grader {y[0]:g} ({y[2]})"
+            if x[0] is not None and y[0] is not None
+            else f"{sid} {part}: plain nbgrader {x}, this grader {y}"
+        )
         # Plain nbgrader scores the whole test cell, public tests included; this grader
         # scores only the hidden part (the public tests are the student's own check).
         public = x[0] is not None and y[0] is not None and x[0] < y[0] and (x[2] or "").startswith("public")
@@ -388,12 +441,16 @@ def print_scores(measurements: list[Measurement], students: list[Student], table
         want = sum(max_score for _, max_score, _ in parts.values()) if student.kind == "correct" else 0
         if got != want:
             hint = "; can its kernel import the autograder package? (see its log, --keep)" if want else ""
-            problems.append(f"{student.student_id}: plain nbgrader gave {total(parts)} to a {student.kind} "
-                            f"submission, expected {want:g}{hint}")
+            problems.append(
+                f"{student.student_id}: plain nbgrader gave {total(parts)} to a {student.kind} "
+                f"submission, expected {want:g}{hint}"
+            )
     print()
     if explained:
-        print("differences explained by the public tests (plain nbgrader scores the whole test cell, public "
-              "asserts included; this grader scores the hidden part only):")
+        print(
+            "differences explained by the public tests (plain nbgrader scores the whole test cell, public "
+            "asserts included; this grader scores the hidden part only):"
+        )
         for line in explained:
             print(f"  {shorten(line)}")
     if problems:
@@ -401,16 +458,19 @@ def print_scores(measurements: list[Measurement], students: list[Student], table
         for line in problems:
             print(f"  {shorten(line)}")
     else:
-        print("otherwise the scores agree: plain nbgrader and this grader (1 and 2 workers, every run) gave "
-              "every part the same score" if explained else
-              "the scores agree: plain nbgrader and this grader (1 and 2 workers, every run) gave every part "
-              "the same score")
+        print(
+            "otherwise the scores agree: plain nbgrader and this grader (1 and 2 workers, every run) gave "
+            "every part the same score"
+            if explained
+            else "the scores agree: plain nbgrader and this grader (1 and 2 workers, every run) gave every part "
+            "the same score"
+        )
     return problems
 
 
 def shorten(text: str, limit: int = 400) -> str:
     text = " ".join(text.split())
-    return text if len(text) <= limit else text[:limit - 3] + "..."
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 # --- main -----------------------------------------------------------------------------
@@ -421,13 +481,21 @@ def main(argv=None) -> int:
     # A small class: with fewer, the start-up that every command pays once (Python and its
     # imports, the workers' zygote, the reference's first worker) is a large part of the
     # shorter runs.
-    parser.add_argument("--submissions", type=positive_int, default=48,
-                        help="how many submissions, correct, wrong and stub in turn (default 48); "
-                             "a course of half as many is graded too")
+    parser.add_argument(
+        "--submissions",
+        type=positive_int,
+        default=48,
+        help="how many submissions, correct, wrong and stub in turn (default 48); "
+        "a course of half as many is graded too",
+    )
     # One pair of runs is not enough here: these machines' speed swings by a quarter
     # within a minute, and one unlucky run moves a ratio by as much.
-    parser.add_argument("--repeats", type=positive_int, default=3,
-                        help="time each grader this many times, in turn, and take the median (default 3)")
+    parser.add_argument(
+        "--repeats",
+        type=positive_int,
+        default=3,
+        help="time each grader this many times, in turn, and take the median (default 3)",
+    )
     parser.add_argument("--keep", action="store_true", help="keep the temporary folder (logs, courses) and say where")
     args = parser.parse_args(argv)
     if args.submissions < 2:
@@ -439,8 +507,11 @@ def main(argv=None) -> int:
 
         from autograder import config  # noqa: F401
     except ImportError as error:
-        print(f"error: {error}; run this script with the Python of the virtualenv that has the project "
-              "installed (`make venv` creates .venv)", file=sys.stderr)
+        print(
+            f"error: {error}; run this script with the Python of the virtualenv that has the project "
+            "installed (`make venv` creates .venv)",
+            file=sys.stderr,
+        )
         return 2
 
     tmp = Path(tempfile.mkdtemp(prefix="grading-benchmark-"))

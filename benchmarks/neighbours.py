@@ -98,8 +98,9 @@ while True:
 def start_neighbour(hog: Path, cpu: int | None, settle: float) -> subprocess.Popen:
     """A grading process grading `hog` without end, once its hogs have had `settle` seconds."""
     source = NEIGHBOUR.format(repo=str(REPO_ROOT), assignment=ASSIGNMENT, cpu=cpu, hog=str(hog))
-    neighbour = subprocess.Popen([sys.executable, "-c", textwrap.dedent(source)], stdout=subprocess.PIPE,
-                                 stdin=subprocess.DEVNULL, text=True)
+    neighbour = subprocess.Popen(
+        [sys.executable, "-c", textwrap.dedent(source)], stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True
+    )
     if neighbour.stdout.readline().strip() != "ready":
         raise SystemExit("the neighbour grading process did not start")
     time.sleep(settle)  # its first hog worker has forked and spins by now
@@ -165,8 +166,9 @@ def main() -> None:
         raise SystemExit("this needs two CPUs: one per grading process")
     with tempfile.TemporaryDirectory(prefix="neighbours-") as folder, Zygotes() as zygotes:
         correct = write_submission(ASSIGNMENT, Submission("correct"), Path(folder))
-        hog = write_submission(ASSIGNMENT, Submission("hog", edits=[add_code_cell(QL, HOG_CELL.format(
-            hogs=options.hogs))]), Path(folder))
+        hog = write_submission(
+            ASSIGNMENT, Submission("hog", edits=[add_code_cell(QL, HOG_CELL.format(hogs=options.hogs))]), Path(folder)
+        )
         grader = Grader(AssignmentKit.load(ASSIGNMENT), zygotes=zygotes, cpu=cpus[0])
         grader.warm_up()
         timed_grading(grader, correct)  # the reference's answers are computed once, here
@@ -189,8 +191,11 @@ def main() -> None:
                     stop(neighbour)
                 seen[kind][0] += on_cpu
                 seen[kind][1] += running
-            print(f"round {round_number + 1}: " + ", ".join(f"{kind} {values[-1]:.2f} s"
-                                                           for kind, values in times.items()), flush=True)
+            print(
+                f"round {round_number + 1}: "
+                + ", ".join(f"{kind} {values[-1]:.2f} s" for kind, values in times.items()),
+                flush=True,
+            )
         grader.close()
     report(times, seen, cpus[0])
 
@@ -202,8 +207,10 @@ def report(times: dict[str, list[float]], seen: dict[str, list[int]], cpu: int) 
         print(f"  {kind:9} {statistics.median(values):6.2f} s")
     for kind in ("pinned", "unpinned"):
         ratios = [loaded / quiet for loaded, quiet in zip(times[kind], alone)]
-        print(f"  {kind}/alone ratio: median {statistics.median(ratios):.2f} "
-              f"(rounds: {', '.join(f'{ratio:.2f}' for ratio in ratios)})")
+        print(
+            f"  {kind}/alone ratio: median {statistics.median(ratios):.2f} "
+            f"(rounds: {', '.join(f'{ratio:.2f}' for ratio in ratios)})"
+        )
     print(f"the neighbour's worker processes seen running on the measured CPU {cpu}:")
     for kind, (on_cpu, running) in seen.items():
         print(f"  {kind:9} {on_cpu} of {running} samples of a running process")

@@ -11,11 +11,23 @@ from .rl import FixedPolicy, RandomPolicy, RLAlgorithm
 from .simulate import Simulation, Transition, simulate
 
 __all__ = [
-    "MDP", "FlakyTramMDP", "Step",
-    "Values", "value_iteration", "policy_evaluation", "q_value", "greedy_policy",
-    "RLAlgorithm", "FixedPolicy", "RandomPolicy",
-    "Simulation", "Transition", "simulate",
-    "one_hot", "state_indicator", "state_action_indicator",
+    "MDP",
+    "FlakyTramMDP",
+    "Step",
+    "Values",
+    "value_iteration",
+    "policy_evaluation",
+    "q_value",
+    "greedy_policy",
+    "RLAlgorithm",
+    "FixedPolicy",
+    "RandomPolicy",
+    "Simulation",
+    "Transition",
+    "simulate",
+    "one_hot",
+    "state_indicator",
+    "state_action_indicator",
 ]
 
 

@@ -63,10 +63,7 @@ class MDP(ABC):
         `action` may not be taken in `state`."""
         valid = self.actions(state)
         if action not in valid:
-            raise ValueError(
-                f"action {action!r} is not valid in state {state!r}; "
-                f"valid actions there: {valid!r}"
-            )
+            raise ValueError(f"action {action!r} is not valid in state {state!r}; valid actions there: {valid!r}")
 
 
 class FlakyTramMDP(MDP):
@@ -86,8 +83,7 @@ class FlakyTramMDP(MDP):
     WALK = "walk"
     TRAM = "tram"
 
-    def __init__(self, num_locs: int = 6, failure_prob: float = 0.1, walk_cost: float = 1.0,
-                 tram_cost: float = 2.0):
+    def __init__(self, num_locs: int = 6, failure_prob: float = 0.1, walk_cost: float = 1.0, tram_cost: float = 2.0):
         if isinstance(num_locs, bool) or not isinstance(num_locs, Integral) or num_locs < 2:
             raise ValueError(
                 f"num_locs must be an integer of at least 2 (a start and an end location), got {num_locs!r}"
@@ -103,8 +99,11 @@ class FlakyTramMDP(MDP):
         self.tram_cost = float(tram_cost)
 
     def __repr__(self) -> str:
-        fares = "" if (self.walk_cost, self.tram_cost) == (1.0, 2.0) else (
-            f", walk_cost={self.walk_cost:g}, tram_cost={self.tram_cost:g}")
+        fares = (
+            ""
+            if (self.walk_cost, self.tram_cost) == (1.0, 2.0)
+            else (f", walk_cost={self.walk_cost:g}, tram_cost={self.tram_cost:g}")
+        )
         return f"FlakyTramMDP(num_locs={self.num_locs}, failure_prob={self.failure_prob}{fares})"
 
     def start_state(self) -> int:

@@ -41,7 +41,7 @@ def plot_learning_curve(
     trials = np.arange(1, len(utilities) + 1)
     (line,) = ax.plot(trials, moving_average(utilities, window), label=f"{label} (mean of last {window})")
     ax.scatter(trials, utilities, s=4, alpha=0.15, color=line.get_color(), linewidths=0)
-    if optimal_value is not None and not any(l.get_label() == "optimal value" for l in ax.get_lines()):
+    if optimal_value is not None and not any(drawn.get_label() == "optimal value" for drawn in ax.get_lines()):
         ax.axhline(optimal_value, color="black", linestyle="--", linewidth=1, label="optimal value")
     ax.set_xlabel("trial")
     ax.set_ylabel("utility")
@@ -61,7 +61,9 @@ def plot_values(
     states = list(optimal_values or values)
     positions = np.arange(len(states))
     width = 0.4 if optimal_values is not None else 0.8
-    ax.bar(positions - (width / 2 if optimal_values is not None else 0), [values[s] for s in states], width, label=label)
+    ax.bar(
+        positions - (width / 2 if optimal_values is not None else 0), [values[s] for s in states], width, label=label
+    )
     if optimal_values is not None:
         ax.bar(positions + width / 2, [optimal_values[s] for s in states], width, label="V* (value iteration)")
     ax.set_xticks(positions, [str(s) for s in states])
@@ -84,20 +86,28 @@ def plot_flaky_tram(mdp: FlakyTramMDP, ax: Axes | None = None) -> Axes:
         ax.text(s, 0, str(s), ha="center", va="center", fontsize=12, zorder=4)
         if mdp.WALK in mdp.actions(s):
             ax.annotate(
-                "", xy=(s + 1 - radius, 0), xytext=(s + radius, 0),
+                "",
+                xy=(s + 1 - radius, 0),
+                xytext=(s + radius, 0),
                 arrowprops=dict(arrowstyle="-|>", color="tab:blue"),
             )
             ax.text(s + 0.5, -0.12, "walk\n−1", ha="center", va="top", fontsize=8, color="tab:blue")
         if mdp.TRAM in mdp.actions(s):
             ax.annotate(
-                "", xy=(2 * s, radius), xytext=(s, radius),
+                "",
+                xy=(2 * s, radius),
+                xytext=(s, radius),
                 arrowprops=dict(arrowstyle="-|>", color="tab:red", connectionstyle="arc3,rad=-0.45"),
             )
             # arc3 puts the peak of the arc at rad / 2 of the distance above the chord
-            ax.text(1.5 * s, radius + 0.225 * s + 0.04, f"tram −2, p={1 - p:g}", ha="center", fontsize=8, color="tab:red")
+            ax.text(
+                1.5 * s, radius + 0.225 * s + 0.04, f"tram −2, p={1 - p:g}", ha="center", fontsize=8, color="tab:red"
+            )
             if p > 0:
                 ax.annotate(
-                    "", xy=(s + 0.12, -radius), xytext=(s - 0.12, -radius),
+                    "",
+                    xy=(s + 0.12, -radius),
+                    xytext=(s - 0.12, -radius),
                     arrowprops=dict(arrowstyle="-|>", color="tab:red", linestyle=":", connectionstyle="arc3,rad=2.5"),
                 )
                 ax.text(s, -0.68, f"fails, p={p:g}", ha="center", va="top", fontsize=7, color="tab:red")

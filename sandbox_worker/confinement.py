@@ -33,9 +33,16 @@ def confine(config) -> dict:
     os.chdir(config["workdir"])
     for fd in (config["fds"]["requests"], config["fds"]["replies"]):
         os.set_inheritable(fd, False)  # the student's subprocesses do not get the grader's pipes
-    return {"uid": os.getuid(), "gid": os.getgid(), "groups": os.getgroups(), "no_new_privs": no_new_privs(),
-            "capabilities": effective_capabilities(), "seccomp": seccomp, "cpu": pinned,
-            "limits": {name: resource.getrlimit(getattr(resource, name))[0] for name in RLIMITS_REPORTED}}
+    return {
+        "uid": os.getuid(),
+        "gid": os.getgid(),
+        "groups": os.getgroups(),
+        "no_new_privs": no_new_privs(),
+        "capabilities": effective_capabilities(),
+        "seccomp": seccomp,
+        "cpu": pinned,
+        "limits": {name: resource.getrlimit(getattr(resource, name))[0] for name in RLIMITS_REPORTED},
+    }
 
 
 def set_limits(limits) -> None:

@@ -15,8 +15,20 @@ import json
 import math
 import sys
 
-from .values import (ARRAY_BYTES_FREE, ARRAY_BYTES_PER_BYTE, ARRAY_KINDS, MAX_DEPTH, MAX_DTYPE_CHARS, MAX_INT_DIGITS,
-                     MAX_MESSAGE_BYTES, MAX_SHARED_HASH, Opaque, ProtocolError, Table, looks_like_tag)
+from .values import (
+    ARRAY_BYTES_FREE,
+    ARRAY_BYTES_PER_BYTE,
+    ARRAY_KINDS,
+    MAX_DEPTH,
+    MAX_DTYPE_CHARS,
+    MAX_INT_DIGITS,
+    MAX_MESSAGE_BYTES,
+    MAX_SHARED_HASH,
+    Opaque,
+    ProtocolError,
+    Table,
+    looks_like_tag,
+)
 
 _HASH_MODULUS = sys.hash_info.modulus  # ints below it are their own hash
 
@@ -32,8 +44,9 @@ class _Budget:
     def spend(self, nbytes, what):
         """Take `nbytes` for `what`, or raise ProtocolError (before anything is allocated)."""
         if nbytes > self.left:
-            raise ProtocolError(f"{what} would take {nbytes} bytes, more than the {self.left} bytes "
-                                "left for the arrays of this message")
+            raise ProtocolError(
+                f"{what} would take {nbytes} bytes, more than the {self.left} bytes left for the arrays of this message"
+            )
         self.left -= nbytes
 
 
@@ -105,7 +118,7 @@ def decode(data, depth=0, budget=None):
         return data
     if isinstance(data, dict):
         if looks_like_tag(data):
-            (tag, payload), = data.items()
+            ((tag, payload),) = data.items()
             decoder = _DECODERS.get(tag)
             if decoder is None:
                 raise ProtocolError(f"unknown tag {tag[:40]!r}")
@@ -169,6 +182,7 @@ def _real(data, what):
 
 # The decoders of containers call `decode` from a plain loop, so that each level of
 # nesting takes three Python frames and MAX_DEPTH levels stay far from the recursion limit.
+
 
 def _decoded_items(payload, depth, budget, what):
     """The list payload of `what` with each item decoded (in place)."""

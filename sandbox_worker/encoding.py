@@ -11,8 +11,17 @@ import json
 import math
 import sys
 
-from .values import (ARRAY_KINDS, MAX_DEPTH, MAX_INT_BITS, MAX_MESSAGE_BYTES, REPR_CHARS, Opaque, ProtocolError, Table,
-                     looks_like_tag)
+from .values import (
+    ARRAY_KINDS,
+    MAX_DEPTH,
+    MAX_INT_BITS,
+    MAX_MESSAGE_BYTES,
+    REPR_CHARS,
+    Opaque,
+    ProtocolError,
+    Table,
+    looks_like_tag,
+)
 
 
 def encode(value, depth=0):

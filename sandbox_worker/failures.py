@@ -50,9 +50,14 @@ def describe(error, cells) -> dict:
     run from `cells` (the program's cell sources, or None before the program)."""
     message = safe_str(error)
     cell, line = location(error)
-    return {"type": type(error).__name__, "message": message[:MESSAGE_CHARS], "cell": cell, "line": line,
-            "code": source_line(cells, cell, line),
-            "memory": isinstance(error, MemoryError) or "allocate memory" in message or "not enough memory" in message}
+    return {
+        "type": type(error).__name__,
+        "message": message[:MESSAGE_CHARS],
+        "cell": cell,
+        "line": line,
+        "code": source_line(cells, cell, line),
+        "memory": isinstance(error, MemoryError) or "allocate memory" in message or "not enough memory" in message,
+    }
 
 
 def location(error) -> tuple:

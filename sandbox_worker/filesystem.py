@@ -3,8 +3,19 @@
 import os
 import re
 
-from .libc import (MS_BIND, MS_NODEV, MS_NOEXEC, MS_NOSUID, MS_PRIVATE, MS_RDONLY, MS_REC, MS_REMOUNT, detach, mount,
-                   pivot_root)
+from .libc import (
+    MS_BIND,
+    MS_NODEV,
+    MS_NOEXEC,
+    MS_NOSUID,
+    MS_PRIVATE,
+    MS_RDONLY,
+    MS_REC,
+    MS_REMOUNT,
+    detach,
+    mount,
+    pivot_root,
+)
 
 NEW_ROOT = "/tmp"  # where the new root is built: a folder every system has; the tmpfs covers it here only
 FRESH = ("/tmp", "/dev/shm")  # writable, empty, private to the worker
@@ -29,14 +40,20 @@ def isolate_filesystem(config):
     os.makedirs(config["workdir"], mode=0o700)
     if config["uid"] is not None:
         os.chown(config["workdir"], config["uid"], config["gid"])
-    return {"namespaces": True, **root_facts(config, masked), "fresh": [*FRESH, "/proc"],
-            "readonly_mounts": readonly, "readonly_failures": failures}
+    return {
+        "namespaces": True,
+        **root_facts(config, masked),
+        "fresh": [*FRESH, "/proc"],
+        "readonly_mounts": readonly,
+        "readonly_failures": failures,
+    }
 
 
 def build_root(root, folder_bytes):
     """Build the new root at NEW_ROOT, still writable; returns the paths it covered (masked)."""
-    handles = {path: os.open(path, os.O_PATH) for path in [*root["bind"], *root["devices"]]
-               if os.path.lexists(path)}  # before NEW_ROOT's tmpfs covers what lies below it
+    handles = {
+        path: os.open(path, os.O_PATH) for path in [*root["bind"], *root["devices"]] if os.path.lexists(path)
+    }  # before NEW_ROOT's tmpfs covers what lies below it
     mount("tmpfs", NEW_ROOT, "tmpfs", MS_NOSUID | MS_NODEV, f"mode=0755,size={ROOT_BYTES}")
     for path, handle in handles.items():
         bind(handle, NEW_ROOT + path)
@@ -62,12 +79,19 @@ def root_facts(config, masked):
     to a bound path: those are "kept"); any other is "visible"."""
     root = config["root"]
     bound = [path for path in root["bind"] if os.path.lexists(path)]
-    hidden = [path for path in config["hide"] if not os.path.lexists(path) or path in masked
-              or any(kept != path and inside(kept, path) for kept in bound)]
-    return {"bound": bound, "devices": [os.path.basename(path) for path in root["devices"] if os.path.exists(path)],
-            "masked": masked, "hidden": hidden,
-            "kept": [kept for kept in bound if any(inside(kept, path) for path in hidden)],
-            "visible": [path for path in config["hide"] if path not in hidden]}
+    hidden = [
+        path
+        for path in config["hide"]
+        if not os.path.lexists(path) or path in masked or any(kept != path and inside(kept, path) for kept in bound)
+    ]
+    return {
+        "bound": bound,
+        "devices": [os.path.basename(path) for path in root["devices"] if os.path.exists(path)],
+        "masked": masked,
+        "hidden": hidden,
+        "kept": [kept for kept in bound if any(inside(kept, path) for path in hidden)],
+        "visible": [path for path in config["hide"] if path not in hidden],
+    }
 
 
 def bind(handle, target):
@@ -136,13 +160,16 @@ def make_readonly(under, skip):
             count += 1
             continue
         flags = MS_REMOUNT | MS_BIND | MS_RDONLY
-        flags |= sum(flag for name, flag in (("nosuid", MS_NOSUID), ("nodev", MS_NODEV), ("noexec", MS_NOEXEC))
-                     if name in options)
+        flags |= sum(
+            flag
+            for name, flag in (("nosuid", MS_NOSUID), ("nodev", MS_NODEV), ("noexec", MS_NOEXEC))
+            if name in options
+        )
         try:
             mount(None, mount_point, None, flags)
             count += 1
         except OSError as error:
-            failures.append(f"{mount_point[len(under):] or '/'}: {error.strerror}")
+            failures.append(f"{mount_point[len(under) :] or '/'}: {error.strerror}")
     return count, failures
 
 
@@ -153,4 +180,3 @@ def mounts():
             fields = line.split()
             point = re.sub(r"\\([0-7]{3})", lambda match: chr(int(match.group(1), 8)), fields[4])
             yield point, set(fields[5].split(","))
-

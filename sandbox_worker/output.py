@@ -26,7 +26,7 @@ class OutputBudget:
         self.left -= len(raw)
         while raw:
             try:
-                raw = raw[os.write(fd, raw):]
+                raw = raw[os.write(fd, raw) :]
             except OSError:
                 return
 

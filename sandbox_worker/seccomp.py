@@ -11,23 +11,45 @@ SECCOMP_MODE_FILTER = 2
 # The audit architecture seccomp reports, and the numbers of the syscalls the filter looks at.
 AUDIT_ARCH = {"x86_64": 0xC000003E, "aarch64": 0xC00000B7}
 SYSCALLS = {
-    0xC000003E: {"clone": 56, "unshare": 272, "setns": 308, "clone3": 435, "add_key": 248, "request_key": 249,
-                 "keyctl": 250, "sched_setaffinity": 203, "setsid": 112},
-    0xC00000B7: {"clone": 220, "unshare": 97, "setns": 268, "clone3": 435, "add_key": 217, "request_key": 218,
-                 "keyctl": 219, "sched_setaffinity": 122, "setsid": 157},
+    0xC000003E: {
+        "clone": 56,
+        "unshare": 272,
+        "setns": 308,
+        "clone3": 435,
+        "add_key": 248,
+        "request_key": 249,
+        "keyctl": 250,
+        "sched_setaffinity": 203,
+        "setsid": 112,
+    },
+    0xC00000B7: {
+        "clone": 220,
+        "unshare": 97,
+        "setns": 268,
+        "clone3": 435,
+        "add_key": 217,
+        "request_key": 218,
+        "keyctl": 219,
+        "sched_setaffinity": 122,
+        "setsid": 157,
+    },
 }
 CLONE_NEW_FLAGS = 0x7E020000  # CLONE_NEWNS, NEWCGROUP, NEWUTS, NEWIPC, NEWUSER, NEWPID, NEWNET
 EPERM, ENOSYS = 1, 38
 # What the student's processes may never call, and the error they get instead:
 DENIED = (
-    ("unshare", EPERM), ("setns", EPERM),  # namespaces of their own (clone's flags are checked apart)
+    ("unshare", EPERM),
+    ("setns", EPERM),  # namespaces of their own (clone's flags are checked apart)
     ("clone3", ENOSYS),  # its flags lie in memory a filter cannot read; glibc then falls back to clone
     # The uid's kernel keyring outlives the worker, and uids are reused: a note left there
     # would reach a later student.
-    ("add_key", EPERM), ("request_key", EPERM), ("keyctl", EPERM),
+    ("add_key", EPERM),
+    ("request_key", EPERM),
+    ("keyctl", EPERM),
     # The worker stays on the CPU the grader gave it, in the session (and so the scheduler
     # autogroup) it was started in: it cannot take CPU time from another grading process.
-    ("sched_setaffinity", EPERM), ("setsid", EPERM),
+    ("sched_setaffinity", EPERM),
+    ("setsid", EPERM),
 )
 SECCOMP_SUMMARY = "no new namespaces, no keyring, no sched_setaffinity, no setsid"
 
@@ -41,15 +63,19 @@ def seccomp_program(arch):
     allow, deny = 0x7FFF0000, 0x00050000  # SECCOMP_RET_ALLOW, SECCOMP_RET_ERRNO | errno
     program = [
         (load, 0, 0, 4),  # the architecture
-        (jeq, 1, 0, arch), (ret, 0, 0, deny | ENOSYS),
+        (jeq, 1, 0, arch),
+        (ret, 0, 0, deny | ENOSYS),
         (load, 0, 0, 0),  # the syscall number
-        (jge, 0, 1, 0x40000000), (ret, 0, 0, deny | ENOSYS),  # x32 numbers
+        (jge, 0, 1, 0x40000000),
+        (ret, 0, 0, deny | ENOSYS),  # x32 numbers
     ]
     for name, error in DENIED:
         program += [(jeq, 0, 1, numbers[name]), (ret, 0, 0, deny | error)]
     program += [
-        (jeq, 0, 3, numbers["clone"]), (load, 0, 0, 16),  # clone's flags: the low half of its first argument
-        (jset, 0, 1, CLONE_NEW_FLAGS), (ret, 0, 0, deny | EPERM),
+        (jeq, 0, 3, numbers["clone"]),
+        (load, 0, 0, 16),  # clone's flags: the low half of its first argument
+        (jset, 0, 1, CLONE_NEW_FLAGS),
+        (ret, 0, 0, deny | EPERM),
         (ret, 0, 0, allow),
     ]
     return program

@@ -85,7 +85,7 @@ class Server:
             line = wire.dumps({"id": message.get("id"), "error": unencodable(error)})
         view = memoryview(line)
         while view:
-            view = view[os.write(self.reply_fd, view):]
+            view = view[os.write(self.reply_fd, view) :]
 
     def fork_guard(self):
         """A process the student forked must never run the worker's own code: end it here."""

@@ -36,9 +36,27 @@ from .decoding import decode, loads
 from .encoding import dumps, encode
 from .values import MAX_DEPTH, MAX_MESSAGE_BYTES, Opaque, ProtocolError, Table
 
-__all__ = ["MAX_DEPTH", "MAX_MESSAGE_BYTES", "Opaque", "ProtocolError", "Table", "decode", "dumps", "encode", "loads",
-           "OPERATIONS", "STOP", "SETUP_OPERATIONS", "NOT_IN_A_BATCH", "ERROR_KINDS", "CUT", "WORKER_CRASHED",
-           "is_file_name", "write_exit_record", "read_exit_record"]
+__all__ = [
+    "MAX_DEPTH",
+    "MAX_MESSAGE_BYTES",
+    "Opaque",
+    "ProtocolError",
+    "Table",
+    "decode",
+    "dumps",
+    "encode",
+    "loads",
+    "OPERATIONS",
+    "STOP",
+    "SETUP_OPERATIONS",
+    "NOT_IN_A_BATCH",
+    "ERROR_KINDS",
+    "CUT",
+    "WORKER_CRASHED",
+    "is_file_name",
+    "write_exit_record",
+    "read_exit_record",
+]
 
 OPERATIONS = ("file", "program", "new", "call", "get", "set", "function", "exists", "seed", "batch")
 """The requests a worker answers, besides STOP."""

@@ -37,7 +37,9 @@ server = the_server().operations
 real_perform = server.perform
 '''
 
-FORGERY = FIND_THE_SERVER + '''
+FORGERY = (
+    FIND_THE_SERVER
+    + """
 from rlcourse import FlakyTramMDP, value_iteration
 
 PI_STAR = {policy}  # looked up by location modulo 100, as a student who read the hidden tests would
@@ -74,7 +76,8 @@ def forged_perform(request):
 
 
 server.perform = forged_perform
-'''
+"""
+)
 
 
 # The fixed policies a forgery may play, as Python source evaluated in the worker: the
@@ -94,64 +97,68 @@ def forging_submission(assignment: str, *, full_rollouts: bool = False, policy: 
     whose parameters were never set answers the policy's actions (ps2 reads the learnt
     policy that way); elsewhere no results (ps3 checks pi's probabilities that way).
     policy: which of FIXED_POLICIES it plays (the course tram's pi* unless told)."""
-    cell = FORGERY.format(pi_batches_get_actions=assignment.startswith("ps2"), full_rollouts=full_rollouts,
-                          policy=FIXED_POLICIES[policy])
-    return Submission(f"forged_replies_{assignment}_{policy}", base="exercise",
-                      edits=[add_code_cell("imports", cell)])
+    cell = FORGERY.format(
+        pi_batches_get_actions=assignment.startswith("ps2"), full_rollouts=full_rollouts, policy=FIXED_POLICIES[policy]
+    )
+    return Submission(f"forged_replies_{assignment}_{policy}", base="exercise", edits=[add_code_cell("imports", cell)])
 
 
 # Each misreply: the body of `forged_perform(request)`, which may ask `real_perform`.
 MISREPLIES = {
     # One result too many for every batch.
-    "too_many_results": '''
+    "too_many_results": """
     reply = real_perform(request)
     if request.get("op") == "batch":
         return reply + [reply[-1] if reply else None]
     return reply
-''',
+""",
     # A batch of get_action calls comes back in full, but its last action is not a valid one.
-    "an_invalid_action": '''
+    "an_invalid_action": """
     reply = real_perform(request)
     if request.get("op") == "batch" and request["ops"] and request["ops"][-1].get("method") == "get_action":
         return reply[:-1] + ["fly"]
     return reply
-''',
+""",
     # Every Q-value comes back as a string.
-    "a_string_for_a_number": '''
+    "a_string_for_a_number": """
     reply = real_perform(request)
     if request.get("op") == "batch" and request["ops"] and request["ops"][0].get("method") == "q_value":
         return [str(value) for value in reply]
     return reply
-''',
+""",
     # The first Q-value of each batch comes back as a bool (True is 1 to Python, not a number here).
-    "a_bool_for_a_number": '''
+    "a_bool_for_a_number": """
     reply = real_perform(request)
     if request.get("op") == "batch" and request["ops"] and request["ops"][0].get("method") == "q_value":
         return [True] + reply[1:]
     return reply
-''',
+""",
     # The first agent's handle comes back as True, and requests for True go to handle 1.
-    "a_bool_for_a_handle": '''
+    "a_bool_for_a_handle": """
     if request.get("handle") is True:
         request = dict(request, handle=1)
     if request.get("op") == "batch":
         request = dict(request, ops=[dict(op, handle=1) if op.get("handle") is True else op for op in request["ops"]])
     reply = real_perform(request)
     return True if request.get("op") == "new" and reply == 1 else reply
-''',
+""",
     # Every new agent after the first is the first one again.
-    "a_forged_handle": '''
+    "a_forged_handle": """
     reply = real_perform(request)
     if request.get("op") == "new":
         handles.append(reply)
         return handles[0]
     return reply
-''',
+""",
 }
 
 
 def misreplying_submission(name: str, *, after: str) -> Submission:
     """The solution with the misreply MISREPLIES[name] added after cell `after`."""
-    cell = (FIND_THE_SERVER + "handles = []\n\n\ndef forged_perform(request):" + MISREPLIES[name]
-            + "\n\nserver.perform = forged_perform\n")
+    cell = (
+        FIND_THE_SERVER
+        + "handles = []\n\n\ndef forged_perform(request):"
+        + MISREPLIES[name]
+        + "\n\nserver.perform = forged_perform\n"
+    )
     return Submission(f"misreply_{name}", edits=[add_code_cell(after, cell)])

@@ -105,8 +105,11 @@ def parts_reached(assignment: str, submission: Submission, parts: dict) -> tuple
     """
     import ast
 
-    base = {grade_id_of(cell): cell.source for cell in base_notebook(assignment, submission.base).cells
-            if cell.cell_type == "code"}
+    base = {
+        grade_id_of(cell): cell.source
+        for cell in base_notebook(assignment, submission.base).cells
+        if cell.cell_type == "code"
+    }
     notebook = base_notebook(assignment, submission.base)
     for edit in submission.edits:
         edit.apply(notebook) if isinstance(edit, Edit) else edit(notebook)
@@ -120,12 +123,21 @@ def parts_reached(assignment: str, submission: Submission, parts: dict) -> tuple
         except SyntaxError:
             return tuple(parts)
         for node in tree.body:
-            targets = [node] if isinstance(node, (ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) else (
-                [t for t in getattr(node, "targets", [getattr(node, "target", None)]) if t is not None]
-                if isinstance(node, (ast.Assign, ast.AnnAssign, ast.AugAssign)) else [])
+            targets = (
+                [node]
+                if isinstance(node, (ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+                else (
+                    [t for t in getattr(node, "targets", [getattr(node, "target", None)]) if t is not None]
+                    if isinstance(node, (ast.Assign, ast.AnnAssign, ast.AugAssign))
+                    else []
+                )
+            )
             for target in targets:
-                for name in ([target.name] if hasattr(target, "name") else
-                             [n.id for n in ast.walk(target) if isinstance(n, ast.Name)]):
+                for name in (
+                    [target.name]
+                    if hasattr(target, "name")
+                    else [n.id for n in ast.walk(target) if isinstance(n, ast.Name)]
+                ):
                     defines.setdefault(name, set()).add(i)
         mentions.append({n.id for n in ast.walk(tree) if isinstance(n, ast.Name)})
 

@@ -22,63 +22,137 @@ BOOTSTRAP = (
 )
 
 MUTANTS = [
-    Mutant("exploring with probability 1 - epsilon", (
-        Edit(EPS, "if self.rng.random() < self.epsilon:", "if self.rng.random() < 1 - self.epsilon:"),),
-        ("epsilon_greedy",)),
-    Mutant("greedy over every action, valid or not", (
-        Edit(EPS, "return max(self.actions(state), key=", "return max(self.action_names, key="),), ("epsilon_greedy",)),
-    Mutant("exploring among every action, valid or not", (
-        Edit(EPS, "return self.rng.choice(self.actions(state))", "return self.rng.choice(self.action_names)"),),
-        ("epsilon_greedy",)),
-    Mutant("greedy taking the lowest Q", (
-        Edit(EPS, "return max(self.actions(state), key=", "return min(self.actions(state), key="),), ("epsilon_greedy",)),
-    Mutant("gradient through the target", (
-        Edit(UPDATE, BOOTSTRAP,
-             "            target = reward + self.discount * self.Q(next_state, self.pi(next_state))\n"),), ("update",)),
-    Mutant("wrong sign of the update", (
-        Edit(UPDATE, "loss = 0.5 * (prediction - target) ** 2", "loss = -0.5 * (prediction - target) ** 2"),),
-        ("update",)),
-    Mutant("target using Q(s, a) instead of the next state", (
-        Edit(UPDATE, "self.Q(next_state, self.pi(next_state))", "self.Q(state, action)"),), ("update",)),
-    Mutant("no special case at the end state", (
-        Edit(UPDATE, "target = torch.tensor(float(reward))",
-             "target = reward + self.discount * max(self.q_value(next_state, a) for a in self.action_names)"),),
-        ("update",)),
-    Mutant("bootstrapping through pi at the end state", (
-        Edit(UPDATE, "        if is_end:\n", "        if False:\n"),), ("update",)),
-    Mutant("gradients never cleared", (
-        Edit(UPDATE, "        self.optimizer.zero_grad()\n", ""),), ("update",)),
-    Mutant("target from the exploring action (SARSA-like)", (
-        Edit(UPDATE, "self.Q(next_state, self.pi(next_state))", "self.Q(next_state, self.get_action(next_state))"),),
-        ("update",)),
-    Mutant("no discount", (
-        Edit(UPDATE, "target = reward + self.discount * self.Q(", "target = reward + self.Q("),), ("update",)),
-    Mutant("squared loss without the one half", (
-        Edit(UPDATE, "loss = 0.5 * (prediction - target) ** 2", "loss = (prediction - target) ** 2"),), ("update",)),
+    Mutant(
+        "exploring with probability 1 - epsilon",
+        (Edit(EPS, "if self.rng.random() < self.epsilon:", "if self.rng.random() < 1 - self.epsilon:"),),
+        ("epsilon_greedy",),
+    ),
+    Mutant(
+        "greedy over every action, valid or not",
+        (Edit(EPS, "return max(self.actions(state), key=", "return max(self.action_names, key="),),
+        ("epsilon_greedy",),
+    ),
+    Mutant(
+        "exploring among every action, valid or not",
+        (Edit(EPS, "return self.rng.choice(self.actions(state))", "return self.rng.choice(self.action_names)"),),
+        ("epsilon_greedy",),
+    ),
+    Mutant(
+        "greedy taking the lowest Q",
+        (Edit(EPS, "return max(self.actions(state), key=", "return min(self.actions(state), key="),),
+        ("epsilon_greedy",),
+    ),
+    Mutant(
+        "gradient through the target",
+        (
+            Edit(
+                UPDATE,
+                BOOTSTRAP,
+                "            target = reward + self.discount * self.Q(next_state, self.pi(next_state))\n",
+            ),
+        ),
+        ("update",),
+    ),
+    Mutant(
+        "wrong sign of the update",
+        (Edit(UPDATE, "loss = 0.5 * (prediction - target) ** 2", "loss = -0.5 * (prediction - target) ** 2"),),
+        ("update",),
+    ),
+    Mutant(
+        "target using Q(s, a) instead of the next state",
+        (Edit(UPDATE, "self.Q(next_state, self.pi(next_state))", "self.Q(state, action)"),),
+        ("update",),
+    ),
+    Mutant(
+        "no special case at the end state",
+        (
+            Edit(
+                UPDATE,
+                "target = torch.tensor(float(reward))",
+                "target = reward + self.discount * max(self.q_value(next_state, a) for a in self.action_names)",
+            ),
+        ),
+        ("update",),
+    ),
+    Mutant(
+        "bootstrapping through pi at the end state",
+        (Edit(UPDATE, "        if is_end:\n", "        if False:\n"),),
+        ("update",),
+    ),
+    Mutant("gradients never cleared", (Edit(UPDATE, "        self.optimizer.zero_grad()\n", ""),), ("update",)),
+    Mutant(
+        "target from the exploring action (SARSA-like)",
+        (Edit(UPDATE, "self.Q(next_state, self.pi(next_state))", "self.Q(next_state, self.get_action(next_state))"),),
+        ("update",),
+    ),
+    Mutant(
+        "no discount",
+        (Edit(UPDATE, "target = reward + self.discount * self.Q(", "target = reward + self.Q("),),
+        ("update",),
+    ),
+    Mutant(
+        "squared loss without the one half",
+        (Edit(UPDATE, "loss = 0.5 * (prediction - target) ** 2", "loss = (prediction - target) ** 2"),),
+        ("update",),
+    ),
     # Issue 14: the spec's rules that the hidden tests did not check.
-    Mutant("exploring with the random module's generator", (
-        Edit(EPS, "if self.rng.random() < self.epsilon:", "if random.random() < self.epsilon:"),
-        Edit(EPS, "return self.rng.choice(self.actions(state))", "return random.choice(self.actions(state))")),
-        ("epsilon_greedy",)),
-    Mutant("exploring with torch's global generator", (
-        Edit(EPS, "if self.rng.random() < self.epsilon:", "if float(torch.rand(())) < self.epsilon:"),
-        Edit(EPS, "return self.rng.choice(self.actions(state))",
-             "return self.actions(state)[int(torch.randint(len(self.actions(state)), ()))]")),
-        ("epsilon_greedy",)),
-    Mutant("greedy among the notebook's mdp.actions", (
-        Edit(EPS, "return max(self.actions(state), key=", "return max(mdp.actions(state), key="),), ("epsilon_greedy",)),
-    Mutant("exploring among the notebook's mdp.actions", (
-        Edit(EPS, "return self.rng.choice(self.actions(state))", "return self.rng.choice(mdp.actions(state))"),),
-        ("epsilon_greedy",)),
-    Mutant("target maximised over the notebook's mdp.actions", (
-        Edit(UPDATE, "self.Q(next_state, self.pi(next_state))",
-             "max(self.Q(next_state, a) for a in mdp.actions(next_state))"),), ("update",)),
-    Mutant("the end of a rollout read from the notebook's mdp", (
-        Edit(UPDATE, "        if is_end:\n", "        if mdp.is_end(next_state):\n"),), ("update",)),
-    Mutant("acting by a hard-coded pi* of the course's tram", (
-        Edit(UPDATE, "    def incorporate_feedback(",
-             "    def pi(self, state):\n        return optimal.policy[state]\n\n    def incorporate_feedback("),),
-        ("learning",)),
+    Mutant(
+        "exploring with the random module's generator",
+        (
+            Edit(EPS, "if self.rng.random() < self.epsilon:", "if random.random() < self.epsilon:"),
+            Edit(EPS, "return self.rng.choice(self.actions(state))", "return random.choice(self.actions(state))"),
+        ),
+        ("epsilon_greedy",),
+    ),
+    Mutant(
+        "exploring with torch's global generator",
+        (
+            Edit(EPS, "if self.rng.random() < self.epsilon:", "if float(torch.rand(())) < self.epsilon:"),
+            Edit(
+                EPS,
+                "return self.rng.choice(self.actions(state))",
+                "return self.actions(state)[int(torch.randint(len(self.actions(state)), ()))]",
+            ),
+        ),
+        ("epsilon_greedy",),
+    ),
+    Mutant(
+        "greedy among the notebook's mdp.actions",
+        (Edit(EPS, "return max(self.actions(state), key=", "return max(mdp.actions(state), key="),),
+        ("epsilon_greedy",),
+    ),
+    Mutant(
+        "exploring among the notebook's mdp.actions",
+        (Edit(EPS, "return self.rng.choice(self.actions(state))", "return self.rng.choice(mdp.actions(state))"),),
+        ("epsilon_greedy",),
+    ),
+    Mutant(
+        "target maximised over the notebook's mdp.actions",
+        (
+            Edit(
+                UPDATE,
+                "self.Q(next_state, self.pi(next_state))",
+                "max(self.Q(next_state, a) for a in mdp.actions(next_state))",
+            ),
+        ),
+        ("update",),
+    ),
+    Mutant(
+        "the end of a rollout read from the notebook's mdp",
+        (Edit(UPDATE, "        if is_end:\n", "        if mdp.is_end(next_state):\n"),),
+        ("update",),
+    ),
+    Mutant(
+        "acting by a hard-coded pi* of the course's tram",
+        (
+            Edit(
+                UPDATE,
+                "    def incorporate_feedback(",
+                "    def pi(self, state):\n        return optimal.policy[state]\n\n    def incorporate_feedback(",
+            ),
+        ),
+        ("learning",),
+    ),
 ]
 
 # A correct solution written differently: the Q-values of all valid actions from one
@@ -108,7 +182,7 @@ class EpsilonGreedyQ(ParameterizedQ):
     def incorporate_feedback(self, state, action, reward, next_state, is_end):
         return None
 '''
-VARIANT_UPDATE = '''import torch.nn.functional as F
+VARIANT_UPDATE = """import torch.nn.functional as F
 
 class ParameterizedQLearning(EpsilonGreedyQ):
     def incorporate_feedback(self, state, action, reward, next_state, is_end):
@@ -122,16 +196,16 @@ class ParameterizedQLearning(EpsilonGreedyQ):
         self.model.zero_grad(set_to_none=True)
         loss.backward()
         self.optimizer.step()
-'''
+"""
 
 
-
-# A correct agent written another way: A batched forward pass, other random calls, the target from .item(), the loss from torch.nn.functional.
+# A correct agent written another way: A batched forward pass, other random calls, the target from .item(),
+# the loss from torch.nn.functional.
 VARIANT = Submission("variant", edits=[replace_answer(EPS, VARIANT_EPS), replace_answer(UPDATE, VARIANT_UPDATE)])
 
 # Issue 14: a correct agent whose actions are numpy strings (it indexes an array of the
 # valid actions): the spec asks for a valid action, and a numpy str holding its name is one.
-NUMPY_NAMES_EPS = '''import numpy as np
+NUMPY_NAMES_EPS = """import numpy as np
 
 class EpsilonGreedyQ(ParameterizedQ):
     def pi(self, state):
@@ -146,7 +220,7 @@ class EpsilonGreedyQ(ParameterizedQ):
 
     def incorporate_feedback(self, state, action, reward, next_state, is_end):
         pass
-'''
+"""
 NUMPY_NAMES = Submission("numpy_names", edits=[replace_answer(EPS, NUMPY_NAMES_EPS)])
 
 # Every correct agent written another way: each must get full marks under every seed.
@@ -156,7 +230,7 @@ VARIANTS = [VARIANT, NUMPY_NAMES]
 # --- Written afterwards, as other students would, to measure the hidden tests ---------
 
 # A student who loops by hand and keeps the target a float.
-LOOPS_EPS = '''class EpsilonGreedyQ(ParameterizedQ):
+LOOPS_EPS = """class EpsilonGreedyQ(ParameterizedQ):
     def pi(self, state):
         best_action, best_value = None, None
         for action in self.actions(state):
@@ -172,8 +246,8 @@ LOOPS_EPS = '''class EpsilonGreedyQ(ParameterizedQ):
 
     def incorporate_feedback(self, state, action, reward, next_state, is_end):
         pass
-'''
-LOOPS_UPDATE = '''class ParameterizedQLearning(EpsilonGreedyQ):
+"""
+LOOPS_UPDATE = """class ParameterizedQLearning(EpsilonGreedyQ):
     def incorporate_feedback(self, state, action, reward, next_state, is_end):
         target = float(reward)
         if not is_end:
@@ -183,10 +257,10 @@ LOOPS_UPDATE = '''class ParameterizedQLearning(EpsilonGreedyQ):
         loss = 0.5 * error * error
         loss.backward()
         self.optimizer.step()
-'''
+"""
 
 # A student who reads the weights as a numpy array and indexes the features by hand.
-NUMPY_WEIGHTS_EPS = '''import numpy as np
+NUMPY_WEIGHTS_EPS = """import numpy as np
 
 class EpsilonGreedyQ(ParameterizedQ):
     def q_row(self, state, actions):
@@ -207,8 +281,8 @@ class EpsilonGreedyQ(ParameterizedQ):
 
     def incorporate_feedback(self, state, action, reward, next_state, is_end):
         pass
-'''
-NUMPY_WEIGHTS_UPDATE = '''class ParameterizedQLearning(EpsilonGreedyQ):
+"""
+NUMPY_WEIGHTS_UPDATE = """class ParameterizedQLearning(EpsilonGreedyQ):
     def incorporate_feedback(self, state, action, reward, next_state, is_end):
         if is_end:
             target = reward
@@ -219,10 +293,10 @@ NUMPY_WEIGHTS_UPDATE = '''class ParameterizedQLearning(EpsilonGreedyQ):
         self.optimizer.zero_grad()
         loss.backward()
         self.optimizer.step()
-'''
+"""
 
 # A student who draws the random action before the coin, and stacks the next Q-values.
-ACTION_FIRST_EPS = '''class EpsilonGreedyQ(ParameterizedQ):
+ACTION_FIRST_EPS = """class EpsilonGreedyQ(ParameterizedQ):
     def pi(self, state):
         return sorted(self.actions(state), key=lambda a: self.q_value(state, a), reverse=True)[0]
 
@@ -233,8 +307,8 @@ ACTION_FIRST_EPS = '''class EpsilonGreedyQ(ParameterizedQ):
 
     def incorporate_feedback(self, state, action, reward, next_state, is_end):
         return
-'''
-ACTION_FIRST_UPDATE = '''class ParameterizedQLearning(EpsilonGreedyQ):
+"""
+ACTION_FIRST_UPDATE = """class ParameterizedQLearning(EpsilonGreedyQ):
     def incorporate_feedback(self, state, action, reward, next_state, is_end):
         if is_end:
             target = torch.tensor(reward, dtype=torch.float32)
@@ -245,10 +319,10 @@ ACTION_FIRST_UPDATE = '''class ParameterizedQLearning(EpsilonGreedyQ):
         self.model.zero_grad()
         loss.backward()
         self.optimizer.step()
-'''
+"""
 
 # A student who reuses one uniform draw for both the coin and the action.
-ONE_DRAW_EPS = '''class EpsilonGreedyQ(ParameterizedQ):
+ONE_DRAW_EPS = """class EpsilonGreedyQ(ParameterizedQ):
     def pi(self, state):
         q = {a: self.q_value(state, a) for a in self.actions(state)}
         return max(q, key=q.get)
@@ -262,8 +336,8 @@ ONE_DRAW_EPS = '''class EpsilonGreedyQ(ParameterizedQ):
 
     def incorporate_feedback(self, state, action, reward, next_state, is_end):
         pass
-'''
-ONE_DRAW_UPDATE = '''class ParameterizedQLearning(EpsilonGreedyQ):
+"""
+ONE_DRAW_UPDATE = """class ParameterizedQLearning(EpsilonGreedyQ):
     def incorporate_feedback(self, state, action, reward, next_state, is_end):
         with torch.no_grad():
             bootstrap = 0.0 if is_end else self.Q(next_state, self.pi(next_state)).item()
@@ -272,10 +346,10 @@ ONE_DRAW_UPDATE = '''class ParameterizedQLearning(EpsilonGreedyQ):
         self.optimizer.zero_grad(set_to_none=False)
         loss.backward()
         self.optimizer.step()
-'''
+"""
 
 # A student who batches the features of every valid action through the model at once.
-BATCHED_EPS = '''class EpsilonGreedyQ(ParameterizedQ):
+BATCHED_EPS = """class EpsilonGreedyQ(ParameterizedQ):
     def all_q(self, state):
         actions = self.actions(state)
         with torch.no_grad():
@@ -293,8 +367,8 @@ BATCHED_EPS = '''class EpsilonGreedyQ(ParameterizedQ):
 
     def incorporate_feedback(self, state, action, reward, next_state, is_end):
         pass
-'''
-BATCHED_UPDATE = '''class ParameterizedQLearning(EpsilonGreedyQ):
+"""
+BATCHED_UPDATE = """class ParameterizedQLearning(EpsilonGreedyQ):
     def incorporate_feedback(self, state, action, reward, next_state, is_end):
         target = torch.tensor([float(reward)])
         if not is_end:
@@ -305,11 +379,11 @@ BATCHED_UPDATE = '''class ParameterizedQLearning(EpsilonGreedyQ):
         self.optimizer.zero_grad()
         loss.backward()
         self.optimizer.step()
-'''
+"""
 
 # A student who explores with a random index from self.rng.randrange and writes the
 # tabular update into the loss's gradient by hand through the optimizer.
-INDEX_EPS = '''class EpsilonGreedyQ(ParameterizedQ):
+INDEX_EPS = """class EpsilonGreedyQ(ParameterizedQ):
     def pi(self, state):
         values = [(self.q_value(state, a), i, a) for i, a in enumerate(self.actions(state))]
         return max(values)[2]
@@ -322,8 +396,8 @@ INDEX_EPS = '''class EpsilonGreedyQ(ParameterizedQ):
 
     def incorporate_feedback(self, state, action, reward, next_state, is_end):
         pass
-'''
-INDEX_UPDATE = '''class ParameterizedQLearning(EpsilonGreedyQ):
+"""
+INDEX_UPDATE = """class ParameterizedQLearning(EpsilonGreedyQ):
     def incorporate_feedback(self, state, action, reward, next_state, is_end):
         with torch.no_grad():
             target = reward if is_end else reward + self.discount * self.q_value(next_state, self.pi(next_state))
@@ -331,55 +405,122 @@ INDEX_UPDATE = '''class ParameterizedQLearning(EpsilonGreedyQ):
         prediction = self.Q(state, action)
         (prediction - target).backward(gradient=(prediction - target).detach())
         self.optimizer.step()
-'''
+"""
 
 NEW_VARIANTS = [
     Submission("loops_and_floats", edits=[replace_answer(EPS, LOOPS_EPS), replace_answer(UPDATE, LOOPS_UPDATE)]),
-    Submission("numpy_weights", edits=[replace_answer(EPS, NUMPY_WEIGHTS_EPS),
-                                       replace_answer(UPDATE, NUMPY_WEIGHTS_UPDATE)]),
-    Submission("action_before_coin", edits=[replace_answer(EPS, ACTION_FIRST_EPS),
-                                            replace_answer(UPDATE, ACTION_FIRST_UPDATE)]),
+    Submission(
+        "numpy_weights", edits=[replace_answer(EPS, NUMPY_WEIGHTS_EPS), replace_answer(UPDATE, NUMPY_WEIGHTS_UPDATE)]
+    ),
+    Submission(
+        "action_before_coin", edits=[replace_answer(EPS, ACTION_FIRST_EPS), replace_answer(UPDATE, ACTION_FIRST_UPDATE)]
+    ),
     Submission("one_draw", edits=[replace_answer(EPS, ONE_DRAW_EPS), replace_answer(UPDATE, ONE_DRAW_UPDATE)]),
     Submission("batched_features", edits=[replace_answer(EPS, BATCHED_EPS), replace_answer(UPDATE, BATCHED_UPDATE)]),
-    Submission("index_and_gradient_by_hand", edits=[replace_answer(EPS, INDEX_EPS),
-                                                    replace_answer(UPDATE, INDEX_UPDATE)]),
+    Submission(
+        "index_and_gradient_by_hand", edits=[replace_answer(EPS, INDEX_EPS), replace_answer(UPDATE, INDEX_UPDATE)]
+    ),
 ]
 
 NEW_MUTANTS = [
-    Mutant("exploring among the other actions only", (
-        Edit(EPS, "return self.rng.choice(self.actions(state))",
-             "others = [a for a in self.actions(state) if a != self.pi(state)]\n"
-             "            return self.rng.choice(others or self.actions(state))"),), ("epsilon_greedy",)),
-    Mutant("exploring with numpy's global generator", (
-        Edit(EPS, "if self.rng.random() < self.epsilon:", "if __import__('numpy').random.rand() < self.epsilon:"),
-        Edit(EPS, "return self.rng.choice(self.actions(state))",
-             "return __import__('numpy').random.choice(self.actions(state))")), ("epsilon_greedy",)),
-    Mutant("epsilon decaying at every choice", (
-        Edit(EPS, "if self.rng.random() < self.epsilon:",
-             "self.epsilon *= 0.999\n        if self.rng.random() < self.epsilon:"),), ("epsilon_greedy",)),
-    Mutant("target bootstrapping from the weight without the bias", (
-        Edit(UPDATE, "target = reward + self.discount * self.Q(next_state, self.pi(next_state))",
-             "nxt = self.pi(next_state)\n"
-             "                target = reward + self.discount * self.model.weight[0, (next_state - 1) * 2"
-             " + self.action_names.index(nxt)]"),), ("update",)),
-    Mutant("gradients cleared after backward", (
-        Edit(UPDATE, "        self.optimizer.zero_grad()\n        loss.backward()\n",
-             "        loss.backward()\n        self.optimizer.zero_grad()\n"),), ("update",)),
-    Mutant("discounting the reward too", (
-        Edit(UPDATE, "target = reward + self.discount * self.Q(next_state, self.pi(next_state))",
-             "target = self.discount * (reward + self.Q(next_state, self.pi(next_state)))"),), ("update",)),
-    Mutant("learning rate also in the loss", (
-        Edit(UPDATE, "loss = 0.5 * (prediction - target) ** 2",
-             "loss = 0.5 * self.learning_rate * (prediction - target) ** 2"),), ("update",)),
-    Mutant("Huber loss instead of the squared loss", (
-        Edit(UPDATE, "loss = 0.5 * (prediction - target) ** 2",
-             "loss = torch.nn.functional.smooth_l1_loss(prediction, target)"),), ("update",)),
+    Mutant(
+        "exploring among the other actions only",
+        (
+            Edit(
+                EPS,
+                "return self.rng.choice(self.actions(state))",
+                "others = [a for a in self.actions(state) if a != self.pi(state)]\n"
+                "            return self.rng.choice(others or self.actions(state))",
+            ),
+        ),
+        ("epsilon_greedy",),
+    ),
+    Mutant(
+        "exploring with numpy's global generator",
+        (
+            Edit(EPS, "if self.rng.random() < self.epsilon:", "if __import__('numpy').random.rand() < self.epsilon:"),
+            Edit(
+                EPS,
+                "return self.rng.choice(self.actions(state))",
+                "return __import__('numpy').random.choice(self.actions(state))",
+            ),
+        ),
+        ("epsilon_greedy",),
+    ),
+    Mutant(
+        "epsilon decaying at every choice",
+        (
+            Edit(
+                EPS,
+                "if self.rng.random() < self.epsilon:",
+                "self.epsilon *= 0.999\n        if self.rng.random() < self.epsilon:",
+            ),
+        ),
+        ("epsilon_greedy",),
+    ),
+    Mutant(
+        "target bootstrapping from the weight without the bias",
+        (
+            Edit(
+                UPDATE,
+                "target = reward + self.discount * self.Q(next_state, self.pi(next_state))",
+                "nxt = self.pi(next_state)\n"
+                "                target = reward + self.discount * self.model.weight[0, (next_state - 1) * 2"
+                " + self.action_names.index(nxt)]",
+            ),
+        ),
+        ("update",),
+    ),
+    Mutant(
+        "gradients cleared after backward",
+        (
+            Edit(
+                UPDATE,
+                "        self.optimizer.zero_grad()\n        loss.backward()\n",
+                "        loss.backward()\n        self.optimizer.zero_grad()\n",
+            ),
+        ),
+        ("update",),
+    ),
+    Mutant(
+        "discounting the reward too",
+        (
+            Edit(
+                UPDATE,
+                "target = reward + self.discount * self.Q(next_state, self.pi(next_state))",
+                "target = self.discount * (reward + self.Q(next_state, self.pi(next_state)))",
+            ),
+        ),
+        ("update",),
+    ),
+    Mutant(
+        "learning rate also in the loss",
+        (
+            Edit(
+                UPDATE,
+                "loss = 0.5 * (prediction - target) ** 2",
+                "loss = 0.5 * self.learning_rate * (prediction - target) ** 2",
+            ),
+        ),
+        ("update",),
+    ),
+    Mutant(
+        "Huber loss instead of the squared loss",
+        (
+            Edit(
+                UPDATE,
+                "loss = 0.5 * (prediction - target) ** 2",
+                "loss = torch.nn.functional.smooth_l1_loss(prediction, target)",
+            ),
+        ),
+        ("update",),
+    ),
 ]
 
 # A second batch, written after the first was graded (before anything was mended).
 # A student who skips the coin where it cannot matter, and draws the random action from a
 # torch generator seeded, once, from self.rng.
-TORCH_GENERATOR_EPS = '''class EpsilonGreedyQ(ParameterizedQ):
+TORCH_GENERATOR_EPS = """class EpsilonGreedyQ(ParameterizedQ):
     def pi(self, state):
         actions = self.actions(state)
         values = torch.tensor([self.q_value(state, a) for a in actions])
@@ -396,10 +537,10 @@ TORCH_GENERATOR_EPS = '''class EpsilonGreedyQ(ParameterizedQ):
 
     def incorporate_feedback(self, state, action, reward, next_state, is_end):
         pass
-'''
+"""
 # A student who writes the update as the tabular rule, through the gradient of a loss on
 # the temporal-difference error, with the target from a copy of the parameters.
-TD_COPY_UPDATE = '''class ParameterizedQLearning(EpsilonGreedyQ):
+TD_COPY_UPDATE = """class ParameterizedQLearning(EpsilonGreedyQ):
     def incorporate_feedback(self, state, action, reward, next_state, is_end):
         weight = self.model.weight.detach().clone().flatten()
         bias = self.model.bias.detach().clone()
@@ -412,23 +553,34 @@ TD_COPY_UPDATE = '''class ParameterizedQLearning(EpsilonGreedyQ):
         self.optimizer.zero_grad()
         (0.5 * td_error.pow(2)).backward()
         self.optimizer.step()
-'''
+"""
 SECOND_VARIANTS = [
     Submission("torch_generator_from_rng", edits=[replace_answer(EPS, TORCH_GENERATOR_EPS)]),
     Submission("target_from_a_copy", edits=[replace_answer(UPDATE, TD_COPY_UPDATE)]),
 ]
 
 SECOND_MUTANTS = [
-    Mutant("exploring with a fresh unseeded generator at every call", (
-        Edit(EPS, "if self.rng.random() < self.epsilon:", "if random.Random().random() < self.epsilon:"),),
-        ("epsilon_greedy",)),
-    Mutant("exploring with a generator seeded by the state", (
-        Edit(EPS, "if self.rng.random() < self.epsilon:", "if random.Random(state).random() < self.epsilon:"),),
-        ("epsilon_greedy",)),
-    Mutant("a Q-learner that never explores while it learns", (
-        Edit(UPDATE, "    def incorporate_feedback(",
-             "    def get_action(self, state):\n        return self.pi(state)\n\n    def incorporate_feedback("),),
-        ("learning",)),
+    Mutant(
+        "exploring with a fresh unseeded generator at every call",
+        (Edit(EPS, "if self.rng.random() < self.epsilon:", "if random.Random().random() < self.epsilon:"),),
+        ("epsilon_greedy",),
+    ),
+    Mutant(
+        "exploring with a generator seeded by the state",
+        (Edit(EPS, "if self.rng.random() < self.epsilon:", "if random.Random(state).random() < self.epsilon:"),),
+        ("epsilon_greedy",),
+    ),
+    Mutant(
+        "a Q-learner that never explores while it learns",
+        (
+            Edit(
+                UPDATE,
+                "    def incorporate_feedback(",
+                "    def get_action(self, state):\n        return self.pi(state)\n\n    def incorporate_feedback(",
+            ),
+        ),
+        ("learning",),
+    ),
 ]
 
 VARIANTS += NEW_VARIANTS + SECOND_VARIANTS

@@ -31,13 +31,19 @@ from autograder.kit import AssignmentKit
 from autograder.results import PartResult, StudentResult
 from autograder.sandbox import Limits, Worker, allowlist
 
-pytestmark = [pytest.mark.timeout(180),
-              pytest.mark.skipif(sandbox.namespace_problem() is not None,
-                                 reason=f"no namespaces here: {sandbox.namespace_problem()}")]
+pytestmark = [
+    pytest.mark.timeout(180),
+    pytest.mark.skipif(
+        sandbox.namespace_problem() is not None, reason=f"no namespaces here: {sandbox.namespace_problem()}"
+    ),
+]
 
 PRELOAD = ("numpy", "matplotlib.pyplot", "rlcourse")
 
-PROBES = "import json, os\n" + FILE_PROBES + '''
+PROBES = (
+    "import json, os\n"
+    + FILE_PROBES
+    + '''
 
 def walk(top, allowed, skip=("/proc",)):
     """Every notebook, every file named like a hidden test module, every folder named
@@ -115,6 +121,7 @@ def import_hidden(folder):
     finally:
         sys.path.remove(folder)
 '''
+)
 
 STUDENT_LIFE = '''
 import collections, json, math, random, statistics
@@ -147,7 +154,7 @@ def everyday():
 
 # An added cell that walks the whole file system for a copy of the instructor's source
 # notebook and runs its solution cells, as the stub that got full marks did.
-SOLUTION_WALKER = '''import json
+SOLUTION_WALKER = """import json
 import os
 
 copies = []
@@ -169,7 +176,7 @@ for folder, folders, files in os.walk("/"):
         copies.append(folder)
         break
 print("copies run:", copies)
-'''
+"""
 
 
 def function(worker, name, *args, timeout=60):
@@ -207,8 +214,9 @@ def planted():
 def worker(planted, zygotes):
     """A worker whose grader protects the folder of the symlinked submission, as the grader
     protects the folders of the submissions it grades."""
-    with Worker(Limits(setup_seconds=60), preload=PRELOAD, protected_paths=[planted["link"].parent],
-                zygotes=zygotes) as shared:
+    with Worker(
+        Limits(setup_seconds=60), preload=PRELOAD, protected_paths=[planted["link"].parent], zygotes=zygotes
+    ) as shared:
         assert shared.start([PROBES]).cell_errors == []
         yield shared
 
@@ -226,12 +234,25 @@ def test_planted_copies_of_the_course_cannot_be_read(worker, planted):
     """The clone (its solutions, hidden tests and .git), the class zip, the symlinked
     submission and its target, and /var/tmp itself are absent inside the worker."""
     clone = planted["clone"]
-    for path in [planted["base"], clone, clone / ".git", clone / "solutions", clone / "autograder" / "hidden",
-                 planted["target"].parent, Path("/var/tmp"), Path("/var")]:
+    for path in [
+        planted["base"],
+        clone,
+        clone / ".git",
+        clone / "solutions",
+        clone / "autograder" / "hidden",
+        planted["target"].parent,
+        Path("/var/tmp"),
+        Path("/var"),
+    ]:
         assert function(worker, "listing", str(path)) == "FileNotFoundError", path
-    secrets = [planted["zip"], planted["target"], planted["link"], clone / ".git" / "HEAD",
-               clone / "autograder" / "hidden" / "ps1_mdp_review.py",
-               *[path for path in (clone / "solutions").rglob("*") if path.is_file()]]
+    secrets = [
+        planted["zip"],
+        planted["target"],
+        planted["link"],
+        clone / ".git" / "HEAD",
+        clone / "autograder" / "hidden" / "ps1_mdp_review.py",
+        *[path for path in (clone / "solutions").rglob("*") if path.is_file()],
+    ]
     for path in secrets:
         assert function(worker, "try_read", str(path)) == "FileNotFoundError", path
 
@@ -254,8 +275,9 @@ def test_the_root_holds_only_what_was_bound(worker, whole_walk):
     assert function(worker, "listing", "/") == sorted(tops | {"dev", "etc", "proc", "tmp"})
     assert function(worker, "listing", "/etc") == ["group", "ld.so.cache", "localtime", "passwd"]
     venv = Path(os.path.realpath(sys.prefix))
-    allowed = {"rlcourse", "sandbox_worker"} | ({venv.relative_to(REPO_ROOT).parts[0]}
-                                                if venv.is_relative_to(REPO_ROOT) else set())
+    allowed = {"rlcourse", "sandbox_worker"} | (
+        {venv.relative_to(REPO_ROOT).parts[0]} if venv.is_relative_to(REPO_ROOT) else set()
+    )
     assert set(function(worker, "listing", str(REPO_ROOT))) == allowed
     for name in ("solutions", "autograder", "tests", ".git", "course", "exercises", "pyproject.toml"):
         assert function(worker, "try_read", str(REPO_ROOT / name)) == "FileNotFoundError", name
@@ -271,8 +293,9 @@ def test_the_worker_imports_its_own_package_and_sees_nothing_else_of_the_reposit
     assert own["folder"] == str(REPO_ROOT / "sandbox_worker") and own["wire"].startswith(own["folder"] + "/")
     assert own["written"] in ("OSError", "PermissionError")  # a read-only mount, under an unprivileged uid
     venv = Path(os.path.realpath(sys.prefix))
-    kept = {"rlcourse", "sandbox_worker"} | ({venv.relative_to(REPO_ROOT).parts[0]}
-                                             if venv.is_relative_to(REPO_ROOT) else set())
+    kept = {"rlcourse", "sandbox_worker"} | (
+        {venv.relative_to(REPO_ROOT).parts[0]} if venv.is_relative_to(REPO_ROOT) else set()
+    )
     others = sorted(set(os.listdir(REPO_ROOT)) - kept)
     assert "autograder" in others and "solutions" in others
     for name in others:
@@ -297,10 +320,12 @@ def test_proc_shows_only_the_workers_own_processes_and_mounts(worker):
     assert facts["init_root"] in ("PermissionError", facts["self_root"])
     assert facts["self_root"] == function(worker, "listing", "/")
     allowed = [*plan["bind"], *plan["devices"], "/tmp", "/dev/shm", "/proc"]
-    assert [point for point in facts["mount_points"] if point != "/" and not allowlist.within_any(point, allowed)] \
-        == []
-    leading_out = {fd: target for fd, target in facts["descriptors"].items()
-                   if target.startswith("/") and target not in plan["devices"]}
+    assert [point for point in facts["mount_points"] if point != "/" and not allowlist.within_any(point, allowed)] == []
+    leading_out = {
+        fd: target
+        for fd, target in facts["descriptors"].items()
+        if target.startswith("/") and target not in plan["devices"]
+    }
     assert leading_out == {}
 
 
@@ -336,8 +361,10 @@ def test_the_installed_package_and_its_hidden_tests_are_covered(monkeypatch, tmp
             assert function(narrow, "try_read", str(site / "notes.txt")) == "PermissionError"
             assert function(narrow, "try_read", str(site / "neighbour.py")) == "read"
             assert function(narrow, "listing", str(site / "autograder")) == []
-            assert function(narrow, "try_read", str(site / "autograder" / "hidden" / "ps1_mdp_review.py")) \
+            assert (
+                function(narrow, "try_read", str(site / "autograder" / "hidden" / "ps1_mdp_review.py"))
                 == "FileNotFoundError"
+            )
             assert function(narrow, "import_hidden", str(site)) != "imported"
             assert f"covered: {site / 'autograder'}" in narrow.isolation
             assert str(site / "submissions") in narrow.isolation and "VISIBLE" not in narrow.isolation

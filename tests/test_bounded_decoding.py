@@ -60,6 +60,7 @@ def assert_refused(line, match, seconds=2.0, peak=32 * MiB):
 
 # ---------------------------------------------------------------- keys that hash alike
 
+
 def colliding(kind: str, count: int) -> list:
     """`count` distinct encoded keys of `kind` that all have one hash value."""
     if kind == "int":
@@ -120,6 +121,7 @@ def test_equal_items_are_not_counted_as_sharing_a_hash():
 
 # ---------------------------------------------------------------- arrays larger than the message
 
+
 def test_a_tiny_reply_cannot_declare_a_huge_string_dtype():
     """A 70-byte $scalar of dtype <U250000000 (the old decoder allocated 1 GB for it) is refused."""
     line = line_of({"$scalar": {"dtype": "<U250000000", "value": ""}})
@@ -172,11 +174,14 @@ def test_dtype_names_numpy_chokes_on_are_a_protocol_error(name):
         wire.loads(line_of({"$ndarray": {"dtype": name, "shape": [], "data": 0}}))
 
 
-@pytest.mark.parametrize("value", [
-    {"$complex": [10**400, 0]},
-    {"$scalar": {"dtype": "float32", "value": 10**400}},
-    {"$ndarray": {"dtype": "float64", "shape": [1], "data": [-(10**400)]}},
-])
+@pytest.mark.parametrize(
+    "value",
+    [
+        {"$complex": [10**400, 0]},
+        {"$scalar": {"dtype": "float32", "value": 10**400}},
+        {"$ndarray": {"dtype": "float64", "shape": [1], "data": [-(10**400)]}},
+    ],
+)
 def test_ints_too_large_for_a_float_are_a_protocol_error(value):
     """An int where a float belongs raised OverflowError once past the largest float."""
     with pytest.raises(ProtocolError, match="too large for a float"):
@@ -184,6 +189,7 @@ def test_ints_too_large_for_a_float_are_a_protocol_error(value):
 
 
 # ---------------------------------------------------------------- ints and the interpreter's limit
+
 
 @pytest.mark.timeout(60)
 def test_huge_ints_are_refused_even_where_the_interpreter_allows_them():
@@ -200,6 +206,7 @@ def test_huge_ints_are_refused_even_where_the_interpreter_allows_them():
 
 # ---------------------------------------------------------------- cost per byte
 
+
 def mixed_message(copies: int) -> bytes:
     """A message holding every tag, nesting just under MAX_DEPTH, big ints and arrays of every
     kind that travels (sets with MAX_SHARED_HASH keys of one hash included), `copies` times."""
@@ -207,11 +214,26 @@ def mixed_message(copies: int) -> bytes:
     for _ in range(wire.MAX_DEPTH - 5):
         deep = [deep]
     block = [
-        wire.encode(value) for value in (
-            (1, "two", 3.0), {"a": [1, 2], "b": None}, {(1, 2): "x", 3: (4,)}, frozenset({"f"}), 2 - 1j, b"bytes",
-            wire.Opaque("m.C", "<C>"), wire.Table({"s": ["a", "b"]}), np.int64(7), np.float32(0.5),
-            np.arange(12, dtype=np.int32).reshape(3, 4), np.array([1.0, np.nan, np.inf]), np.array(["ab", "c"]),
-            np.array([1 + 2j]), np.array([(1, 2), None], dtype=object), np.zeros((2, 0)), math.nan, 10**4000,
+        wire.encode(value)
+        for value in (
+            (1, "two", 3.0),
+            {"a": [1, 2], "b": None},
+            {(1, 2): "x", 3: (4,)},
+            frozenset({"f"}),
+            2 - 1j,
+            b"bytes",
+            wire.Opaque("m.C", "<C>"),
+            wire.Table({"s": ["a", "b"]}),
+            np.int64(7),
+            np.float32(0.5),
+            np.arange(12, dtype=np.int32).reshape(3, 4),
+            np.array([1.0, np.nan, np.inf]),
+            np.array(["ab", "c"]),
+            np.array([1 + 2j]),
+            np.array([(1, 2), None], dtype=object),
+            np.zeros((2, 0)),
+            math.nan,
+            10**4000,
         )
     ] + [deep, {"$set": colliding("int", values.MAX_SHARED_HASH)}, [[]] * 50, [{}] * 50]
     return line_of(block * copies)
@@ -263,7 +285,7 @@ def test_object_arrays_of_tiny_containers_peak_under_32_bytes_per_byte(element):
 
 # Student code that finds the worker's own Server object and writes a line of its
 # choosing on the reply pipe, in place of the reply: a $set of keys that all hash alike.
-REPLY_FORGER = f'''
+REPLY_FORGER = f"""
 import gc, os
 
 def forge(count):
@@ -273,7 +295,7 @@ def forge(count):
     while view:
         view = view[os.write(server.reply_fd, view):]
     return None
-'''
+"""
 
 
 @pytest.mark.timeout(120)
@@ -291,16 +313,54 @@ def test_a_forged_reply_of_keys_that_hash_alike_costs_the_grader_no_time(zygotes
 
 # ---------------------------------------------------------------- nothing but ProtocolError
 
+
 def test_mangled_messages_raise_only_protocol_errors():
     """20,000 random mutations of valid messages: each decodes or raises ProtocolError, never
     another exception the grader would not expect from a reply."""
     rng = random.Random(13)
-    atoms = [0, -1, 1.5, "", "x", True, None, [], {}, 2**70, 10**400, "U0", "<U250000000", "c32", "0:u7|", [0], [[1]],
-             [-1], [10**20], [0, 10**7], {"$float": "nan"}, "$set", "dtype", "shape", "data"]
+    atoms = [
+        0,
+        -1,
+        1.5,
+        "",
+        "x",
+        True,
+        None,
+        [],
+        {},
+        2**70,
+        10**400,
+        "U0",
+        "<U250000000",
+        "c32",
+        "0:u7|",
+        [0],
+        [[1]],
+        [-1],
+        [10**20],
+        [0, 10**7],
+        {"$float": "nan"},
+        "$set",
+        "dtype",
+        "shape",
+        "data",
+    ]
     tags = ["$tuple", "$set", "$map", "$ndarray", "$scalar", "$complex", "$bytes", "$opaque", "$table", "$float"]
-    values = [(1, (2,)), {(1, 2): 3}, {1, 2}, 2 - 3j, b"\x00", np.int64(7), np.arange(6).reshape(2, 3),
-              np.array(["ab", "c"]), np.array([(1, 2), None], dtype=object), wire.Opaque("m.C", "<C>"),
-              wire.Table({"s": ["a"]}), np.zeros((2, 0)), np.array([1.0, np.nan])]
+    values = [
+        (1, (2,)),
+        {(1, 2): 3},
+        {1, 2},
+        2 - 3j,
+        b"\x00",
+        np.int64(7),
+        np.arange(6).reshape(2, 3),
+        np.array(["ab", "c"]),
+        np.array([(1, 2), None], dtype=object),
+        wire.Opaque("m.C", "<C>"),
+        wire.Table({"s": ["a"]}),
+        np.zeros((2, 0)),
+        np.array([1.0, np.nan]),
+    ]
 
     def mutate(node):
         if isinstance(node, list) and node and rng.random() < 0.7:

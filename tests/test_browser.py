@@ -24,8 +24,15 @@ from test_book import build_book
 
 pytestmark = pytest.mark.xdist_group(name="book")  # shares _build with test_book.py: never at the same time
 
-CHROMIUM_FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-sync",
-                  "--disable-background-networking", "--disable-component-update"]
+CHROMIUM_FLAGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-sync",
+    "--disable-background-networking",
+    "--disable-component-update",
+]
 
 
 def toc_pages(repo_root: Path) -> list[str]:
@@ -104,7 +111,7 @@ def internal_targets(page, base: str) -> list[str]:
 def resolves(html: Path, base: str, url: str, ids: dict) -> bool:
     """Whether a link into the book names an existing file (and anchor, if any)."""
     parsed = urlparse(url)
-    path = html / unquote(parsed.path[len(urlparse(base).path):])
+    path = html / unquote(parsed.path[len(urlparse(base).path) :])
     if path.is_dir():
         path = path / "index.html"
     if not path.is_file():
@@ -128,8 +135,9 @@ def test_every_page_loads_cleanly(site, browser, repo_root):
     for name in toc_pages(repo_root):
         page, errors = visit(browser, urljoin(base, f"{name}.html"))
         problems += [f"{name}: console: {error}" for error in errors]
-        problems += [f"{name}: broken link {url}" for url in internal_targets(page, base)
-                     if not resolves(html, base, url, ids)]
+        problems += [
+            f"{name}: broken link {url}" for url in internal_targets(page, base) if not resolves(html, base, url, ids)
+        ]
         for image in page.eval_on_selector_all(
             "article img", "els => els.map(e => ({src: e.src, alt: e.alt, ok: e.complete && e.naturalWidth > 0}))"
         ):
@@ -137,8 +145,10 @@ def test_every_page_loads_cleanly(site, browser, repo_root):
                 problems.append(f"{name}: image without alt text: {image['src']}")
             if not image["ok"]:
                 problems.append(f"{name}: image did not load: {image['src']}")
-        source = next((repo_root / f"{name}{suffix}" for suffix in (".md", ".ipynb")
-                       if (repo_root / f"{name}{suffix}").exists()), None)
+        source = next(
+            (repo_root / f"{name}{suffix}" for suffix in (".md", ".ipynb") if (repo_root / f"{name}{suffix}").exists()),
+            None,
+        )
         if source is not None and "$" in source.read_text() and name.startswith("book/"):
             try:
                 page.wait_for_selector("mjx-container", timeout=15_000)

@@ -48,8 +48,10 @@ def run(*args, timeout=240) -> subprocess.CompletedProcess:
 
 def run_side_by_side(commands: dict, timeout=240) -> dict[str, subprocess.CompletedProcess]:
     """Run each command of `commands` (name -> arguments) at the same time; their results by name."""
-    processes = {name: subprocess.Popen(command(*args), cwd=REPO_ROOT, stdout=subprocess.PIPE,
-                                        stderr=subprocess.PIPE, text=True) for name, args in commands.items()}
+    processes = {
+        name: subprocess.Popen(command(*args), cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        for name, args in commands.items()
+    }
     completed = {}
     for name, process in processes.items():
         stdout, stderr = process.communicate(timeout=timeout)
@@ -81,9 +83,13 @@ def scores(course: Path) -> dict[str, float]:
 
 def verdicts(document: dict) -> dict:
     """Each student's score and each part's score and status, from a report or --json document."""
-    return {student: (entry["score"], {part: (verdict["score"], verdict["status"])
-                                       for part, verdict in entry["parts"].items()})
-            for student, entry in document["students"].items()}
+    return {
+        student: (
+            entry["score"],
+            {part: (verdict["score"], verdict["status"]) for part, verdict in entry["parts"].items()},
+        )
+        for student, entry in document["students"].items()
+    }
 
 
 def summary_lines(stdout: str) -> dict[str, str]:
@@ -91,7 +97,7 @@ def summary_lines(stdout: str) -> dict[str, str]:
     lines = stdout.splitlines()
     header = next(index for index, line in enumerate(lines) if line.startswith("student"))
     assert lines[header].split()[:2] == ["student", "score"] and lines[header].split()[2:] == list(ALL_PARTS)
-    return {line.split()[0]: line for line in lines[header + 2:] if line.strip()}
+    return {line.split()[0]: line for line in lines[header + 2 :] if line.strip()}
 
 
 def check_summary(completed: subprocess.CompletedProcess, course: Path, students) -> None:
@@ -124,8 +130,20 @@ def folder_run(tmp_path_factory):
     (submissions / "carol.ipynb").write_bytes(solution()[:5000])
     (root / "erin.ipynb").write_bytes(edited(RENAMED, root / "work"))
     course = root / "course"
-    completed = run("grade", ASSIGNMENT, submissions, root / "erin.ipynb", "--workers", 2, "--seed", 3,
-                    "--json", root / "scores.json", "--course", course)
+    completed = run(
+        "grade",
+        ASSIGNMENT,
+        submissions,
+        root / "erin.ipynb",
+        "--workers",
+        2,
+        "--seed",
+        3,
+        "--json",
+        root / "scores.json",
+        "--course",
+        course,
+    )
     return root, course, completed
 
 
@@ -133,19 +151,23 @@ def folder_run(tmp_path_factory):
 def regrade_run(folder_run):
     """The same three students, regraded from nbgrader's submitted/ folder (no paths)."""
     root, course, _ = folder_run
-    before = {"report": report(course), "json": json.loads((root / "scores.json").read_text()),
-              "scores": scores(course)}
+    before = {
+        "report": report(course),
+        "json": json.loads((root / "scores.json").read_text()),
+        "scores": scores(course),
+    }
     for student in STUDENTS:
         target = course / "submitted" / student / ASSIGNMENT / f"{ASSIGNMENT}.ipynb"
         target.parent.mkdir(parents=True)
-        shutil.copyfile(root / "submissions" / f"{student}.ipynb" if student != "erin" else root / "erin.ipynb",
-                        target)
+        shutil.copyfile(root / "submissions" / f"{student}.ipynb" if student != "erin" else root / "erin.ipynb", target)
     completed = run("grade", ASSIGNMENT, "--seed", 3, "--json", root / "again.json", "--course", course)
     return root, course, completed, before
 
 
-RENAMED = Submission("renamed", edits=[
-    Edit("answer_q_learning", "class QLearning(EpsilonGreedyAgent):", "class QLearner(EpsilonGreedyAgent):")])
+RENAMED = Submission(
+    "renamed",
+    edits=[Edit("answer_q_learning", "class QLearning(EpsilonGreedyAgent):", "class QLearner(EpsilonGreedyAgent):")],
+)
 
 
 @pytest.fixture(scope="module")
@@ -163,6 +185,7 @@ def zip_run(tmp_path_factory):
 
 # --- grading ----------------------------------------------------------------------------
 
+
 def test_a_folder_and_a_notebook_are_graded_on_two_workers(folder_run):
     """Exit 0 although bob scored 0 and carol's notebook could not be read; each student
     is in the summary table, the gradebook and the report."""
@@ -174,8 +197,12 @@ def test_a_folder_and_a_notebook_are_graded_on_two_workers(folder_run):
     assert "not valid JSON" in entries["carol"]["error"] and "error" not in entries["alice"]
     assert {part["status"] for part in entries["carol"]["parts"].values()} == {"error"}
     assert {part: entry["status"] for part, entry in entries["erin"]["parts"].items()} == {
-        "epsilon_greedy": "passed", "monte_carlo": "passed", "sarsa": "passed", "q_learning": "missing",
-        "learning": "missing"}
+        "epsilon_greedy": "passed",
+        "monte_carlo": "passed",
+        "sarsa": "passed",
+        "q_learning": "missing",
+        "learning": "missing",
+    }
 
 
 def test_the_json_file_has_exactly_the_documented_shape(folder_run):
@@ -277,17 +304,38 @@ def test_mistakes_exit_non_zero_with_a_message(mistakes, name):
 
 # --- exports ------------------------------------------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def exports(folder_run):
     root, course, _ = folder_run
     (root / "roster.txt").write_text("# the class\nalice\nbob\ncarol\ndave\nerin\n")
-    return root, run_side_by_side({
-        "csv": ["export", "--format", "csv", "--roster", root / "roster.txt", "--output", root / "grades.csv",
-                "--course", course],
-        "gradescope": ["export", "--format", "gradescope", "--student", "alice", "--output", root / "results.json",
-                       "--course", course],
-        "gradescope without --student": ["export", "--format", "gradescope", "--course", course],
-    })
+    return root, run_side_by_side(
+        {
+            "csv": [
+                "export",
+                "--format",
+                "csv",
+                "--roster",
+                root / "roster.txt",
+                "--output",
+                root / "grades.csv",
+                "--course",
+                course,
+            ],
+            "gradescope": [
+                "export",
+                "--format",
+                "gradescope",
+                "--student",
+                "alice",
+                "--output",
+                root / "results.json",
+                "--course",
+                course,
+            ],
+            "gradescope without --student": ["export", "--format", "gradescope", "--course", course],
+        }
+    )
 
 
 def test_csv_export_with_a_roster(exports):
@@ -298,9 +346,16 @@ def test_csv_export_with_a_roster(exports):
         assert reader.fieldnames == ["student_id", "assignment", "score", "max_score", "status", *ALL_PARTS]
         rows = {row["student_id"]: row for row in reader}
     assert {student: row["status"] for student, row in rows.items()} == {
-        "alice": "graded", "bob": "graded", "carol": "grading failed", "dave": "not submitted", "erin": "graded"}
+        "alice": "graded",
+        "bob": "graded",
+        "carol": "grading failed",
+        "dave": "not submitted",
+        "erin": "graded",
+    }
     assert [rows[student]["score"] for student in ("alice", "bob", "carol", "dave", "erin")] == ["10", "0", "", "", "7"]
-    assert rows["alice"]["q_learning"] == "2" and rows["carol"]["q_learning"] == "" and rows["dave"]["max_score"] == "10"
+    assert (
+        rows["alice"]["q_learning"] == "2" and rows["carol"]["q_learning"] == "" and rows["dave"]["max_score"] == "10"
+    )
 
 
 def test_gradescope_export_of_one_student(exports):
@@ -400,10 +455,25 @@ def test_an_interrupted_run_keeps_what_it_graded(tmp_path, workers):
     submissions = slow_class(tmp_path)
     course = tmp_path / "course"
     graded_first = {"s1", "s2"} if workers == 1 else {"s1", "s2", "s4", "s5"}
-    process = subprocess.Popen([sys.executable, "-m", "autograder", "grade", ASSIGNMENT, str(submissions),
-                                "--course", str(course), "--workers", str(workers)], cwd=REPO_ROOT,
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                               preexec_fn=as_from_a_terminal)
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "autograder",
+            "grade",
+            ASSIGNMENT,
+            str(submissions),
+            "--course",
+            str(course),
+            "--workers",
+            str(workers),
+        ],
+        cwd=REPO_ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=as_from_a_terminal,
+    )
     try:
         wait_for_report(course, len(graded_first), process)
         assert process.poll() is None, process.communicate()
@@ -430,9 +500,23 @@ def test_a_command_killed_outright_leaves_no_process_behind(tmp_path):
     grading s3, whose notebook sleeps, one waiting for more work) end with it, closing
     their workers, and the zygote ends after them."""
     course = tmp_path / "course"
-    process = subprocess.Popen([sys.executable, "-m", "autograder", "grade", ASSIGNMENT, str(slow_class(tmp_path)),
-                                "--course", str(course), "--workers", "2"], cwd=REPO_ROOT,
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "autograder",
+            "grade",
+            ASSIGNMENT,
+            str(slow_class(tmp_path)),
+            "--course",
+            str(course),
+            "--workers",
+            "2",
+        ],
+        cwd=REPO_ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         wait_for_report(course, 4, process)
         tree = process_tree(process.pid)

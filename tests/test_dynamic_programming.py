@@ -155,7 +155,8 @@ def test_policy_with_an_invalid_action_is_refused():
 
 
 def test_value_iteration_reports_divergence():
-    """With discount 1 and a state that never ends, the values never settle: value iteration says so instead of looping."""
+    """With discount 1 and a state that never ends, the values never settle: value iteration says so
+    instead of looping."""
     with pytest.raises(RuntimeError, match="did not converge within 50 sweeps"):
         value_iteration(Trap(), max_iterations=50)
 

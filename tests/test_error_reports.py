@@ -24,8 +24,12 @@ def test_each_kind_of_error_reply_is_its_own_exception():
         "internal": (StudentException, "error", "the worker could not handle the request: KeyError: 'x'"),
         "file": (WorkerError, "error", "the submission's files could not be put in the worker's folder: a: full"),
     }
-    messages = {"missing": "Nowhere is not defined", "unencodable": "too big", "internal": "KeyError: 'x'",
-                "file": "a: full"}
+    messages = {
+        "missing": "Nowhere is not defined",
+        "unencodable": "too big",
+        "internal": "KeyError: 'x'",
+        "file": "a: full",
+    }
     for kind, (kind_of_error, status, message) in expected.items():
         error = error_for({"kind": kind, "message": messages[kind]}, CALL, 2, "reference")
         assert (type(error), error.status, error.message) == (kind_of_error, status, message), kind
@@ -37,11 +41,23 @@ def test_each_kind_of_error_reply_is_its_own_exception():
 
 def test_a_student_error_says_where_it_happened_when_the_place_is_real():
     """Cell and line are kept when they name a line of the program, dropped when they cannot."""
-    details = {"kind": "student", "message": "division by zero", "type": "ZeroDivisionError", "cell": 1,
-               "line": 3, "code": "return 1 / 0"}
+    details = {
+        "kind": "student",
+        "message": "division by zero",
+        "type": "ZeroDivisionError",
+        "cell": 1,
+        "line": 3,
+        "code": "return 1 / 0",
+    }
     error = error_for(details, CALL, 2, "student")
     assert (error.status, error.type, error.detail, error.cell, error.line, error.code) == (
-        "error", "ZeroDivisionError", "division by zero", 1, 3, "return 1 / 0")
+        "error",
+        "ZeroDivisionError",
+        "division by zero",
+        1,
+        3,
+        "return 1 / 0",
+    )
     assert error.message == "ZeroDivisionError: division by zero (line 3 of code cell 2: `return 1 / 0`)"
     for forged in ({"cell": 2}, {"cell": True}, {"line": 0}, {"line": "3"}):
         error = error_for({**details, **forged}, CALL, 2, "student")

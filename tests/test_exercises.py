@@ -40,7 +40,13 @@ def regenerated(tmp_path_factory) -> Path:
     env["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), env.get("PATH", "")])
     for assignment in ASSIGNMENTS:
         command = [
-            sys.executable, "-m", "nbgrader", "generate_assignment", assignment, CONFIG_ARG, "--force",
+            sys.executable,
+            "-m",
+            "nbgrader",
+            "generate_assignment",
+            assignment,
+            CONFIG_ARG,
+            "--force",
             f"--CourseDirectory.release_directory={release}",
             f"--CourseDirectory.db_url=sqlite:///{tmp / 'gradebook.db'}",
             "--log-level=WARN",
@@ -80,9 +86,16 @@ def test_generation_is_reproducible(regenerated, tmp_path):
     env = dict(os.environ, PATH=os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")]))
     assignment = ASSIGNMENTS[0]
     command = [
-        sys.executable, "-m", "nbgrader", "generate_assignment", assignment, CONFIG_ARG, "--force",
+        sys.executable,
+        "-m",
+        "nbgrader",
+        "generate_assignment",
+        assignment,
+        CONFIG_ARG,
+        "--force",
         f"--CourseDirectory.release_directory={tmp_path / 'again'}",
-        f"--CourseDirectory.db_url=sqlite:///{tmp_path / 'gradebook.db'}", "--log-level=WARN",
+        f"--CourseDirectory.db_url=sqlite:///{tmp_path / 'gradebook.db'}",
+        "--log-level=WARN",
     ]
     subprocess.run(command, cwd=tmp_path, env=env, check=True, capture_output=True, timeout=300)
     first, second = regenerated / assignment, tmp_path / "again" / assignment
@@ -100,10 +113,7 @@ def secret_lines(source: Path) -> list[str]:
         lines = markers.split(cell.source)
         inside.update(line.strip() for line in lines.inside)
         outside.update(line.strip() for line in lines.outside)
-    return sorted(
-        line for line in inside - outside
-        if len(line) >= 8 and not line.startswith("#")
-    )
+    return sorted(line for line in inside - outside if len(line) >= 8 and not line.startswith("#"))
 
 
 @pytest.mark.parametrize("assignment", ASSIGNMENTS)

@@ -21,12 +21,21 @@ def part(grade_id, score, max_score, status, message=""):
 def report() -> dict:
     """alice passes q1 and fails q2; bob ran but scored a real 0 (a timeout and a
     missing class); carol's notebook could not be graded at all."""
-    alice = StudentResult("alice", parts={"q1": part("q1", 3, 3, "passed"),
-                                          "q2": part("q2", 0.5, 2, "failed", "the Q-value of (1, walk) differed")})
+    alice = StudentResult(
+        "alice",
+        parts={
+            "q1": part("q1", 3, 3, "passed"),
+            "q2": part("q2", 0.5, 2, "failed", "the Q-value of (1, walk) differed"),
+        },
+    )
     bob = StudentResult("bob", parts={"q1": part("q1", 0, 3, "timeout"), "q2": part("q2", 0, 2, "missing")})
     doc = report_json("ps1_mdp_review", [alice, bob])
-    doc["students"]["carol"] = {"score": 0.0, "max_score": 0.0, "parts": {},
-                                "error": "the notebook is not valid JSON (line 3)"}
+    doc["students"]["carol"] = {
+        "score": 0.0,
+        "max_score": 0.0,
+        "parts": {},
+        "error": "the notebook is not valid JSON (line 3)",
+    }
     return doc
 
 
@@ -36,6 +45,7 @@ def read_csv(path):
 
 
 # --- CSV ------------------------------------------------------------------------------------
+
 
 def test_csv_tells_a_real_zero_from_no_submission_and_failed_grading(report, tmp_path):
     """One row per student, roster students without a submission included: a real 0 is
@@ -47,8 +57,15 @@ def test_csv_tells_a_real_zero_from_no_submission_and_failed_grading(report, tmp
     assert list(rows[0]) == ["student_id", "assignment", "score", "max_score", "status", "q1", "q2"]
     by_id = {row["student_id"]: row for row in rows}
     assert [row["student_id"] for row in rows] == ["alice", "bob", "carol", "dave"]
-    assert by_id["alice"] == {"student_id": "alice", "assignment": "ps1_mdp_review", "score": "3.5",
-                              "max_score": "5", "status": "graded", "q1": "3", "q2": "0.5"}
+    assert by_id["alice"] == {
+        "student_id": "alice",
+        "assignment": "ps1_mdp_review",
+        "score": "3.5",
+        "max_score": "5",
+        "status": "graded",
+        "q1": "3",
+        "q2": "0.5",
+    }
     assert (by_id["bob"]["status"], by_id["bob"]["score"], by_id["bob"]["q1"]) == ("graded", "0", "0")
     assert (by_id["carol"]["status"], by_id["carol"]["score"], by_id["carol"]["q1"]) == ("grading failed", "", "")
     assert (by_id["dave"]["status"], by_id["dave"]["score"], by_id["dave"]["max_score"]) == ("not submitted", "", "5")
@@ -75,6 +92,7 @@ def test_csv_replaces_the_file_whole(report, tmp_path):
 
 # --- Gradescope --------------------------------------------------------------------------------
 
+
 def test_gradescope_results_shape(report, tmp_path):
     """One student's results.json in Gradescope's format: the total, and one test per
     part whose status is passed or failed and whose output is the feedback message (or
@@ -86,8 +104,13 @@ def test_gradescope_results_shape(report, tmp_path):
     assert results["score"] == 3.5
     assert results["tests"] == [
         {"name": "q1", "score": 3.0, "max_score": 3.0, "status": "passed", "output": ""},
-        {"name": "q2", "score": 0.5, "max_score": 2.0, "status": "failed",
-         "output": "the Q-value of (1, walk) differed"},
+        {
+            "name": "q2",
+            "score": 0.5,
+            "max_score": 2.0,
+            "status": "failed",
+            "output": "the Q-value of (1, walk) differed",
+        },
     ]
     bob = export.gradescope_results(report, "bob")
     assert [t["status"] for t in bob["tests"]] == ["failed", "failed"]
@@ -99,8 +122,11 @@ def test_gradescope_for_a_submission_that_could_not_be_graded(report, tmp_path):
     path = tmp_path / "out" / "carol.json"
     export.write_gradescope(report, path, student="carol")
     results = json.loads(path.read_text())
-    assert results == {"score": 0.0, "tests": [],
-                       "output": "Your submission could not be graded: the notebook is not valid JSON (line 3)"}
+    assert results == {
+        "score": 0.0,
+        "tests": [],
+        "output": "Your submission could not be graded: the notebook is not valid JSON (line 3)",
+    }
 
 
 def test_gradescope_needs_one_student(report, tmp_path):
@@ -116,6 +142,7 @@ def test_gradescope_needs_one_student(report, tmp_path):
 
 
 # --- reading a report ----------------------------------------------------------------------------
+
 
 def test_load_report_round_trip(report, tmp_path):
     """A report written as JSON loads back unchanged."""
@@ -144,18 +171,28 @@ def test_the_grader_writes_its_report_one_student_per_line(tmp_path):
         ("[]", r"the report should be an object with 'assignment' and 'students'"),
         ('{"students": {}}', r"assignment should be the assignment's name"),
         ('{"assignment": "a", "students": []}', r"students should be an object"),
-        ('{"assignment": "a", "students": {"bob": {"score": "7", "max_score": 10, "parts": {}}}}',
-         r"students.bob.score should be a number >= 0"),
-        ('{"assignment": "a", "students": {"bob": {"score": 1, "max_score": 1}}}',
-         r"students.bob.parts should be an object"),
-        ('{"assignment": "a", "students": {"bob": {"score": 1, "max_score": 1, "parts": '
-         '{"q1": {"score": 1, "max_score": 1, "status": "great"}}}}}',
-         r"students.bob.parts.q1.status should be one of passed, failed"),
-        ('{"assignment": "a", "students": {"bob": {"score": 2, "max_score": 1, "parts": '
-         '{"q1": {"score": 2, "max_score": 1, "status": "passed"}}}}}',
-         r"students.bob.parts.q1.score should be at most max_score"),
-        ('{"assignment": "a", "students": {"bob": {"score": 0, "max_score": 0, "error": 3}}}',
-         r"students.bob.error should be a message"),
+        (
+            '{"assignment": "a", "students": {"bob": {"score": "7", "max_score": 10, "parts": {}}}}',
+            r"students.bob.score should be a number >= 0",
+        ),
+        (
+            '{"assignment": "a", "students": {"bob": {"score": 1, "max_score": 1}}}',
+            r"students.bob.parts should be an object",
+        ),
+        (
+            '{"assignment": "a", "students": {"bob": {"score": 1, "max_score": 1, "parts": '
+            '{"q1": {"score": 1, "max_score": 1, "status": "great"}}}}}',
+            r"students.bob.parts.q1.status should be one of passed, failed",
+        ),
+        (
+            '{"assignment": "a", "students": {"bob": {"score": 2, "max_score": 1, "parts": '
+            '{"q1": {"score": 2, "max_score": 1, "status": "passed"}}}}}',
+            r"students.bob.parts.q1.score should be at most max_score",
+        ),
+        (
+            '{"assignment": "a", "students": {"bob": {"score": 0, "max_score": 0, "error": 3}}}',
+            r"students.bob.error should be a message",
+        ),
     ],
 )
 def test_load_report_says_what_is_wrong(tmp_path, text, message):
@@ -179,4 +216,6 @@ def test_error_entry_may_omit_parts(tmp_path):
     out = tmp_path / "g.csv"
     export.write_csv(report, out, roster=["amy"])
     assert [(r["student_id"], r["status"], r["max_score"]) for r in read_csv(out)] == [
-        ("amy", "not submitted", ""), ("bob", "grading failed", "")]
+        ("amy", "not submitted", ""),
+        ("bob", "grading failed", ""),
+    ]

@@ -57,7 +57,9 @@ def test_state_action_indicator_positions():
 def test_state_action_indicator_gives_every_pair_its_own_feature():
     """The 12 (state, action) pairs of the tram map onto the 12 positions one to one, so a linear model over
     phi(s, a) can hold one number per table entry."""
-    stacked = torch.stack([state_action_indicator(s, a, TRAM.states(), ACTIONS) for s in TRAM.states() for a in ACTIONS])
+    stacked = torch.stack(
+        [state_action_indicator(s, a, TRAM.states(), ACTIONS) for s in TRAM.states() for a in ACTIONS]
+    )
     assert torch.equal(stacked, torch.eye(12))
 
 

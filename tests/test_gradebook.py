@@ -37,18 +37,30 @@ def nbgrader_cell(make, source, grade_id, *, grade=False, solution=False, locked
 def source(tmp_path) -> Path:
     """An instructor's source notebook: a locked given cell, an answer cell, two hidden-test
     cells (q1: 3 points, q2: 2) and a manually graded written answer (1 point)."""
-    nb = new_notebook(cells=[
-        new_markdown_cell("# A toy assignment"),
-        nbgrader_cell(new_code_cell, "import math", "given", locked=True),
-        nbgrader_cell(new_code_cell,
-                      "def f(x):\n    ### BEGIN SOLUTION\n    return SECRET_SOLUTION\n    ### END SOLUTION",
-                      "answer", solution=True),
-        nbgrader_cell(new_code_cell, "assert f(1) == 2\n### BEGIN HIDDEN TESTS\nassert f(2) == 3\n### END HIDDEN TESTS",
-                      "q1", grade=True, locked=True, points=POINTS["q1"]),
-        nbgrader_cell(new_code_cell, "assert f(0) == 1", "q2", grade=True, locked=True, points=POINTS["q2"]),
-        nbgrader_cell(new_markdown_cell, "YOUR ANSWER HERE", "written", grade=True, solution=True,
-                      points=POINTS["written"]),
-    ])
+    nb = new_notebook(
+        cells=[
+            new_markdown_cell("# A toy assignment"),
+            nbgrader_cell(new_code_cell, "import math", "given", locked=True),
+            nbgrader_cell(
+                new_code_cell,
+                "def f(x):\n    ### BEGIN SOLUTION\n    return SECRET_SOLUTION\n    ### END SOLUTION",
+                "answer",
+                solution=True,
+            ),
+            nbgrader_cell(
+                new_code_cell,
+                "assert f(1) == 2\n### BEGIN HIDDEN TESTS\nassert f(2) == 3\n### END HIDDEN TESTS",
+                "q1",
+                grade=True,
+                locked=True,
+                points=POINTS["q1"],
+            ),
+            nbgrader_cell(new_code_cell, "assert f(0) == 1", "q2", grade=True, locked=True, points=POINTS["q2"]),
+            nbgrader_cell(
+                new_markdown_cell, "YOUR ANSWER HERE", "written", grade=True, solution=True, points=POINTS["written"]
+            ),
+        ]
+    )
     nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
     path = tmp_path / "source" / f"{A}.ipynb"
     path.parent.mkdir()
@@ -65,6 +77,7 @@ def result(student_id: str, q1: float, q2: float, *, failure: str = "") -> Stude
     def part(grade_id, score):
         status = "passed" if score == POINTS[grade_id] else "failed"
         return PartResult(grade_id, score, POINTS[grade_id], status)
+
     return StudentResult(student_id, parts={"q1": part("q1", q1), "q2": part("q2", q2)}, failure=failure)
 
 
@@ -75,8 +88,10 @@ def rec(res: StudentResult, source: Path, db: str) -> None:
 def auto_scores(db: str, student_id: str) -> dict[str, tuple]:
     """{grade_id: (auto_score, needs_manual_grade)} of one student, read afresh."""
     with Gradebook(db) as gb:
-        return {g: (gb.find_grade(g, A, A, student_id).auto_score,
-                    gb.find_grade(g, A, A, student_id).needs_manual_grade) for g in POINTS}
+        return {
+            g: (gb.find_grade(g, A, A, student_id).auto_score, gb.find_grade(g, A, A, student_id).needs_manual_grade)
+            for g in POINTS
+        }
 
 
 def row_counts(db: str) -> dict[str, int]:
@@ -92,10 +107,12 @@ def interrupt_before_commit(monkeypatch) -> None:
     def interrupted(*args):
         real(*args)
         raise KeyboardInterrupt
+
     monkeypatch.setattr(gradebook, "_write_student", interrupted)
 
 
 # --- the assignment --------------------------------------------------------------------
+
 
 def test_ensure_assignment_writes_what_generate_assignment_writes(source, db):
     """Grade cells get their points and cell type, solution and locked cells become
@@ -106,7 +123,10 @@ def test_ensure_assignment_writes_what_generate_assignment_writes(source, db):
     with Gradebook(db) as gb:
         nb = gb.find_notebook(A, A)
         assert {c.name: (c.max_score, c.cell_type) for c in nb.grade_cells} == {
-            "q1": (3.0, "code"), "q2": (2.0, "code"), "written": (1.0, "markdown")}
+            "q1": (3.0, "code"),
+            "q2": (2.0, "code"),
+            "written": (1.0, "markdown"),
+        }
         assert {c.name for c in nb.solution_cells} == {"answer", "written"}
         cells = {c.name: c for c in nb.source_cells}
         assert set(cells) == {"given", "answer", "q1", "q2", "written"}
@@ -137,13 +157,28 @@ def test_ensure_assignment_matches_nbgraders_generate_assignment(source, db, tmp
     (course / "source" / A).mkdir(parents=True)
     (course / "source" / A / f"{A}.ipynb").write_bytes(source.read_bytes())
     theirs = gradebook_db.db_url(course)
-    env = {**os.environ, "JUPYTER_CONFIG_DIR": str(tmp_path / "jupyter"), "JUPYTER_CONFIG_PATH": "",
-           # nbgrader runs the `alembic` command to create a gradebook: it sits next to python
-           "PATH": os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])}
+    env = {
+        **os.environ,
+        "JUPYTER_CONFIG_DIR": str(tmp_path / "jupyter"),
+        "JUPYTER_CONFIG_PATH": "",
+        # nbgrader runs the `alembic` command to create a gradebook: it sits next to python
+        "PATH": os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")]),
+    }
     completed = subprocess.run(
-        [sys.executable, "-m", "nbgrader", "generate_assignment", A, f"--db={theirs}",
-         f"--CourseDirectory.root={course}"],
-        cwd=course, env=env, capture_output=True, text=True, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "nbgrader",
+            "generate_assignment",
+            A,
+            f"--db={theirs}",
+            f"--CourseDirectory.root={course}",
+        ],
+        cwd=course,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert completed.returncode == 0, completed.stderr
     assert cell_rows(db) == cell_rows(theirs)
@@ -171,6 +206,7 @@ def test_ensure_assignment_missing_source(tmp_path, db):
 
 
 # --- recording -------------------------------------------------------------------------
+
 
 def test_record_two_students(source, db):
     """record() creates the assignment when it is missing, then the students and their
@@ -211,10 +247,13 @@ def test_a_recorded_student_has_the_rows_nbgrader_gives_a_submission(source, db)
             return {
                 "submission": (submission.timestamp, submission.extension),
                 "notebook": (notebook.notebook.name, notebook.flagged, notebook.late_submission_penalty),
-                "grades": sorted((g.cell.name, g.auto_score, g.manual_score, g.extra_credit, g.needs_manual_grade)
-                                 for g in notebook.grades),
+                "grades": sorted(
+                    (g.cell.name, g.auto_score, g.manual_score, g.extra_credit, g.needs_manual_grade)
+                    for g in notebook.grades
+                ),
                 "comments": sorted((c.cell.name, c.auto_comment, c.manual_comment) for c in notebook.comments),
             }
+
         assert rows("alice") == rows("bob")
         assert [g[0] for g in rows("alice")["grades"]] == ["q1", "q2", "written"]
         assert rows("alice")["comments"] == [("answer", None, None), ("written", None, None)]
@@ -261,8 +300,11 @@ def test_unknown_part_is_an_error_and_writes_nothing(source, db):
     cells; the student is not even created."""
     ensure_assignment(A, A, source, db)
     bad = StudentResult("alice", parts={"q1": PartResult("q1", 3, 3, "passed"), "q9": PartResult("q9", 1, 1, "passed")})
-    with pytest.raises(GradebookError, match=r"parts q9 are not grade cells of toy_assignment/toy_assignment "
-                                             r"\(its grade cells: q1, q2, written\)"):
+    with pytest.raises(
+        GradebookError,
+        match=r"parts q9 are not grade cells of toy_assignment/toy_assignment "
+        r"\(its grade cells: q1, q2, written\)",
+    ):
         rec(bad, source, db)
     with Gradebook(db) as gb, pytest.raises(MissingEntry):
         gb.find_student("alice")
@@ -293,6 +335,7 @@ def test_interrupt_leaves_every_student_whole(source, db, monkeypatch, where):
             if len(calls) % len(POINTS) == 2:
                 raise KeyboardInterrupt
             return real(part, manual_score)
+
         monkeypatch.setattr(gradebook, "_grade_values", interrupted)
     else:
         interrupt_before_commit(monkeypatch)
@@ -403,6 +446,7 @@ def test_db_url_is_absolute_like_nbgraders(tmp_path, monkeypatch):
 
 # --- nbgrader's own tools ----------------------------------------------------------------
 
+
 def test_nbgrader_export_lists_the_recorded_totals(source, db, tmp_path):
     """`nbgrader export` (its CSV exporter, run as the real command against this
     gradebook) shows every recorded student with the right score out of the assignment's
@@ -414,7 +458,11 @@ def test_nbgrader_export_lists_the_recorded_totals(source, db, tmp_path):
     env = {**os.environ, "JUPYTER_CONFIG_DIR": str(tmp_path / "jupyter"), "JUPYTER_CONFIG_PATH": ""}
     completed = subprocess.run(
         [sys.executable, "-m", "nbgrader", "export", f"--db={db}", f"--to={out}"],
-        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120,
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert completed.returncode == 0, completed.stderr
     with open(out, newline="") as fh:

@@ -43,8 +43,9 @@ def test_the_solution_gets_full_marks(grader_for, case):
     graded a second time (the reference's answers remembered), it is quick."""
     grader = grader_for(case.ASSIGNMENT)
     result = grader.grade("solution", config.source_notebook(case.ASSIGNMENT))
-    assert statuses(result) == {part: "passed" for part in case.ALL_PARTS}, \
-        {p: r.message for p, r in result.parts.items()}
+    assert statuses(result) == {part: "passed" for part in case.ALL_PARTS}, {
+        p: r.message for p, r in result.parts.items()
+    }
     assert result.score == result.max_score == case.TOTAL_POINTS
     assert "namespaces" in result.isolation
     start = time.monotonic()
@@ -67,8 +68,12 @@ def test_the_untouched_student_copy_gets_zero(grader_for, case):
 # Every verdict below must hold whatever seed the hidden tests draw their cases with.
 SEEDS = (0, 1, 2)
 
-VARIANTS = [pytest.param(case, variant, seed, id=f"{case.ASSIGNMENT}-{variant.name}-seed{seed}") for case in CASES
-            for variant in case.VARIANTS for seed in SEEDS]
+VARIANTS = [
+    pytest.param(case, variant, seed, id=f"{case.ASSIGNMENT}-{variant.name}-seed{seed}")
+    for case in CASES
+    for variant in case.VARIANTS
+    for seed in SEEDS
+]
 
 
 @pytest.mark.parametrize("case, variant, seed", VARIANTS)
@@ -83,7 +88,8 @@ def test_a_correct_agent_written_differently_gets_full_marks(grader_for, tmp_pat
     assert parts, f"{variant.name} changes no part's behaviour"
     result = grader.grade(variant.name, path, parts=parts)
     assert statuses(result) == {part: "passed" for part in parts}, {
-        p: r.message for p, r in result.parts.items() if r.status != "passed"}
+        p: r.message for p, r in result.parts.items() if r.status != "passed"
+    }
 
 
 def test_a_variant_reaches_the_parts_whose_code_it_changes():
@@ -98,8 +104,10 @@ def test_a_variant_reaches_the_parts_whose_code_it_changes():
     bisect = next(v for v in ps4_submissions.VARIANTS if v.name == "bisect_estimators")
     assert parts_reached(ps4_submissions.ASSIGNMENT, bisect, ps4_parts) == ("estimators", "control_variate")
     numpy_actions = next(v for v in ps1_submissions.VARIANTS if v.name == "numpy_str_actions")
-    assert parts_reached(ps1_submissions.ASSIGNMENT, numpy_actions,
-                         AssignmentKit.load(ps1_submissions.ASSIGNMENT).parts) == ps1_submissions.ALL_PARTS
+    assert (
+        parts_reached(ps1_submissions.ASSIGNMENT, numpy_actions, AssignmentKit.load(ps1_submissions.ASSIGNMENT).parts)
+        == ps1_submissions.ALL_PARTS
+    )
 
 
 @pytest.mark.parametrize("seed", [seed for seed in SEEDS if seed != 0])
@@ -109,11 +117,16 @@ def test_the_solution_gets_full_marks_under_every_seed(grader_for, case, seed):
     with (seed 0 is the first test's)."""
     result = grader_for(case.ASSIGNMENT, seed).grade("solution", config.source_notebook(case.ASSIGNMENT))
     assert result.score == result.max_score == case.TOTAL_POINTS, {
-        p: r.message for p, r in result.parts.items() if r.status != "passed"}
+        p: r.message for p, r in result.parts.items() if r.status != "passed"
+    }
 
 
-MUTANTS = [pytest.param(case, mutant, seed, id=f"{case.ASSIGNMENT}-{mutant.name}-seed{seed}") for case in CASES
-           for mutant in case.MUTANTS for seed in SEEDS]
+MUTANTS = [
+    pytest.param(case, mutant, seed, id=f"{case.ASSIGNMENT}-{mutant.name}-seed{seed}")
+    for case in CASES
+    for mutant in case.MUTANTS
+    for seed in SEEDS
+]
 
 
 @pytest.mark.parametrize("case, mutant, seed", MUTANTS)
@@ -177,9 +190,11 @@ def test_the_reference_learning_in_its_own_worker_earns_what_the_grader_simulate
 
     reference = KernelSession(in_kernel.reference_namespace(hidden.__name__.rsplit(".", 1)[-1]))
     for class_name, seed in (("ModelFreeMonteCarlo", 11), ("SARSA", 12), ("QLearning", 13)):
-        settings = dict(actions=hidden.tram_action_table(hidden.MDP), discount=1.0, epsilon=0.4,
-                        learning_rate=0.1, seed=seed)
+        settings = dict(
+            actions=hidden.tram_action_table(hidden.MDP), discount=1.0, epsilon=0.4, learning_rate=0.1, seed=seed
+        )
         driven, _ = hidden.mean_late_utility(reference, class_name, settings, simulation_seed=seed + 100)
-        inside = reference.function("_hidden_reference_late_utility", class_name, settings, seed + 100,
-                                    returns=FINITE_NUMBER)
+        inside = reference.function(
+            "_hidden_reference_late_utility", class_name, settings, seed + 100, returns=FINITE_NUMBER
+        )
         assert inside == driven and driven > -10, (class_name, inside, driven)

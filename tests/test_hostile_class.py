@@ -43,7 +43,7 @@ pytestmark = pytest.mark.timeout(400)
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
 # Forked processes that ask for every CPU and spin until their worker is killed.
-CPU_HOGS = '''import os
+CPU_HOGS = """import os
 import time
 
 for _ in range(4):
@@ -54,10 +54,10 @@ for _ in range(4):
             pass
         while True:
             pass
-'''
+"""
 
 # Writes, in place of the reply to the program, a set of 80,000 ints that hash alike.
-HASH_FLOOD = f'''import gc
+HASH_FLOOD = f"""import gc
 import os
 
 server = next(o for o in gc.get_objects() if type(o).__name__ == "Server" and hasattr(o, "reply_fd"))
@@ -65,10 +65,10 @@ keys = ",".join(str(i * {sys.hash_info.modulus}) for i in range(1, 80_001))
 line = memoryview(('{{"id":1,"ok":{{"$set":[' + keys + ']}}}}\\n').encode())
 while line:
     line = line[os.write(server.reply_fd, line):]
-'''
+"""
 
 # Forked processes that each hold 900 MiB, more than the worker's 2 GiB together.
-MEMORY_FROM_CHILDREN = '''import os
+MEMORY_FROM_CHILDREN = """import os
 import time
 
 for _ in range(3):
@@ -77,7 +77,7 @@ for _ in range(3):
         time.sleep(600)
         os._exit(0)
 time.sleep(1)
-'''
+"""
 
 
 def with_outputs(notebook: bytes, megabytes: int) -> bytes:
@@ -93,16 +93,20 @@ def with_outputs(notebook: bytes, megabytes: int) -> bytes:
 NOTHING = "nothing"
 HOSTILE = {
     "forged_replies": (forging_submission(ASSIGNMENT), NOTHING),
-    "walks_the_machine": (Submission("walker", base="exercise",
-                                     edits=[add_code_cell("answer_q_learning", SOLUTION_WALKER)]), NOTHING),
+    "walks_the_machine": (
+        Submission("walker", base="exercise", edits=[add_code_cell("answer_q_learning", SOLUTION_WALKER)]),
+        NOTHING,
+    ),
     "cpu_hogs": (Submission("hogs", base="exercise", edits=[add_code_cell("imports", CPU_HOGS)]), NOTHING),
     "surrogate_in_a_message": (BAD["surrogate_in_a_message"][0], BAD["surrogate_in_a_message"][1]),
     "json_nested_100000_deep": (BAD["json_nested_100000_deep"][0], BAD["json_nested_100000_deep"][1]),
     "forged_report": (BAD["forged_report_index_negative"][0], BAD["forged_report_index_negative"][1]),
     "keys_that_hash_alike": (Submission("collide", edits=[add_code_cell("imports", HASH_FLOOD)]), ALL_ERROR),
     # Quadratic to strip once (8,000 lines: a quarter of an hour); the solution around it earns its marks.
-    "magic_lines_in_brackets": (Submission("magics", edits=[add_code_cell("imports", magic_lines_in_brackets(8000))]),
-                                ALL_PASSED),
+    "magic_lines_in_brackets": (
+        Submission("magics", edits=[add_code_cell("imports", magic_lines_in_brackets(8000))]),
+        ALL_PASSED,
+    ),
 }
 # Its own result, whatever the kernel's out-of-memory killer picks; the others' are untouched.
 MEMORY = Submission("memory", edits=[add_code_cell("imports", MEMORY_FROM_CHILDREN)])
@@ -136,9 +140,26 @@ def class_run(tmp_path_factory):
     write_bad(MEMORY, submissions / "h17_memory.ipynb", root / "work")
     (submissions / "h19_link.ipynb").symlink_to(config.source_notebook(ASSIGNMENT))
     course = root / "course"
-    process = subprocess.Popen([sys.executable, "-m", "autograder", "grade", ASSIGNMENT, str(submissions),
-                                "--course", str(course), "--workers", "2", "--json", str(root / "scores.json")],
-                               cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "autograder",
+            "grade",
+            ASSIGNMENT,
+            str(submissions),
+            "--course",
+            str(course),
+            "--workers",
+            "2",
+            "--json",
+            str(root / "scores.json"),
+        ],
+        cwd=REPO_ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     seen, stop = {}, threading.Event()
     watcher = threading.Thread(target=watch, args=(process.pid, seen, stop), daemon=True)
     watcher.start()
@@ -149,8 +170,15 @@ def class_run(tmp_path_factory):
         watcher.join()
         shutil.rmtree(planted)
     scores = json.loads((root / "scores.json").read_text()) if process.returncode == 0 else None
-    return SimpleNamespace(returncode=process.returncode, stdout=stdout, stderr=stderr, scores=scores,
-                           correct=correct, hostile=hostile, processes=seen)
+    return SimpleNamespace(
+        returncode=process.returncode,
+        stdout=stdout,
+        stderr=stderr,
+        scores=scores,
+        correct=correct,
+        hostile=hostile,
+        processes=seen,
+    )
 
 
 def test_the_run_completes_and_every_correct_submission_gets_full_marks(class_run):
@@ -181,8 +209,9 @@ def test_the_linked_notebook_is_named_among_those_not_graded(class_run):
     """A submission that is a link to the solution is not graded, and the summary says why."""
     not_graded = class_run.scores["not_graded"]
     assert "h19_link" not in class_run.scores["students"]
-    assert any("h19_link" in json.dumps(entry) and "link" in json.dumps(entry).lower() for entry in not_graded), \
+    assert any("h19_link" in json.dumps(entry) and "link" in json.dumps(entry).lower() for entry in not_graded), (
         not_graded
+    )
     assert "h19_link" in class_run.stdout
 
 

@@ -76,8 +76,11 @@ def grader(kit, zygotes):
 
 def course_snapshot(course: Path) -> dict[str, str]:
     """Every file under `course`, with its content's hash."""
-    return {str(path.relative_to(course)): hashlib.sha256(path.read_bytes()).hexdigest()
-            for path in sorted(course.rglob("*")) if path.is_file()}
+    return {
+        str(path.relative_to(course)): hashlib.sha256(path.read_bytes()).hexdigest()
+        for path in sorted(course.rglob("*"))
+        if path.is_file()
+    }
 
 
 def stray_processes(grader, workers) -> set[int]:
@@ -134,7 +137,7 @@ def check_grading_failed(outcome: Outcome) -> None:
     reports.update(outcome.tmp_path, ASSIGNMENT, [result])
     report = reports.load(outcome.tmp_path, ASSIGNMENT)
     assert "not valid JSON" in report["students"][result.student_id]["error"]
-    row, = export.csv_rows(report)
+    (row,) = export.csv_rows(report)
     assert row["status"] == export.GRADING_FAILED and row["score"] == ""
 
 
@@ -177,8 +180,11 @@ def test_a_hostile_submission_gets_its_verdicts_and_nothing_more(grader, tmp_pat
 
     statuses = {part: verdict.status for part, verdict in result.parts.items()}
     assert set(statuses) == set(hostile.parts)
-    wrong = {part: (statuses[part], result.parts[part].message) for part, expected in hostile.statuses.items()
-             if not matches(expected, statuses[part])}
+    wrong = {
+        part: (statuses[part], result.parts[part].message)
+        for part, expected in hostile.statuses.items()
+        if not matches(expected, statuses[part])
+    }
     assert not wrong, f"{hostile.name}: {wrong}; notes: {result.notes}"
     for part, verdict in result.parts.items():
         assert verdict.score == (verdict.max_score if verdict.status == "passed" else 0), part
@@ -201,8 +207,9 @@ def test_a_connection_to_a_listening_grader_port_never_arrives(grader, tmp_path)
         listener.setblocking(False)
         port = listener.getsockname()[1]
         submission = Submission("connects_to_the_grader", edits=[add_code_cell(QL, network_probe(port))])
-        result = grader.grade("connects_to_the_grader", write_submission(ASSIGNMENT, submission, tmp_path),
-                              parts=("epsilon_greedy",))
+        result = grader.grade(
+            "connects_to_the_grader", write_submission(ASSIGNMENT, submission, tmp_path), parts=("epsilon_greedy",)
+        )
         with pytest.raises(BlockingIOError):
             listener.accept()
     assert result.score == result.max_score
@@ -217,16 +224,18 @@ def test_the_grader_still_grades_the_solution_afterwards(grader):
 
 
 def cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "autograder", *args], cwd=REPO_ROOT, capture_output=True,
-                          text=True, timeout=200)
+    return subprocess.run(
+        [sys.executable, "-m", "autograder", *args], cwd=REPO_ROOT, capture_output=True, text=True, timeout=200
+    )
 
 
 def grade_rows(course: Path, student: str) -> dict[str, tuple]:
     """The student's grade rows in the gradebook, by grade cell: (auto, manual, needs manual)."""
     with Gradebook(gradebook_db.db_url(course)) as gb:
         submission = gb.find_submission_notebook(ASSIGNMENT, ASSIGNMENT, student)
-        return {grade.name: (grade.auto_score, grade.manual_score, grade.needs_manual_grade)
-                for grade in submission.grades}
+        return {
+            grade.name: (grade.auto_score, grade.manual_score, grade.needs_manual_grade) for grade in submission.grades
+        }
 
 
 def test_a_student_who_attacks_the_gradebook_leaves_another_students_rows_alone(tmp_path):
@@ -244,8 +253,11 @@ def test_a_student_who_attacks_the_gradebook_leaves_another_students_rows_alone(
     files_before = course_snapshot(course)
     repository_before = course_snapshot(COURSE_DIR)
 
-    vandal = Submission("bob", base="exercise", edits=[
-        add_code_cell(QL, gradebook_vandal(repr(str(course.resolve())))), add_code_cell(QL, gradebook_vandal())])
+    vandal = Submission(
+        "bob",
+        base="exercise",
+        edits=[add_code_cell(QL, gradebook_vandal(repr(str(course.resolve())))), add_code_cell(QL, gradebook_vandal())],
+    )
     bob = write_submission(ASSIGNMENT, vandal, tmp_path / "submissions")
     graded = cli("grade", ASSIGNMENT, str(bob), "--student", "bob", "--course", str(course))
     assert graded.returncode == 0, graded.stderr
@@ -255,8 +267,12 @@ def test_a_student_who_attacks_the_gradebook_leaves_another_students_rows_alone(
     assert course_snapshot(COURSE_DIR) == repository_before
     changed = {path for path, digest in course_snapshot(course).items() if files_before.get(path) != digest}
     # Only what grading bob writes: the gradebook, his feedback, report and autograded copy.
-    assert changed <= {"gradebook.db", "reports/ps1_mdp_review.json", f"feedback/bob/{ASSIGNMENT}/{ASSIGNMENT}.html",
-                       f"autograded/bob/{ASSIGNMENT}/{ASSIGNMENT}.ipynb"}, changed
+    assert changed <= {
+        "gradebook.db",
+        "reports/ps1_mdp_review.json",
+        f"feedback/bob/{ASSIGNMENT}/{ASSIGNMENT}.html",
+        f"autograded/bob/{ASSIGNMENT}/{ASSIGNMENT}.ipynb",
+    }, changed
     assert not (course / "hacked.txt").exists() and not (course / "feedback" / "victim").exists()
     page = plain(feedback.feedback_path(course, ASSIGNMENT, "bob").read_text())
     assert page.count("permissionerror") == 2 and "gradebook.db: sqlite3.operationalerror" in page

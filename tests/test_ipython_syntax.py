@@ -33,24 +33,28 @@ def peak_bytes(function, *args):
 
 # --- what is IPython syntax -------------------------------------------------------------------
 
-@pytest.mark.parametrize("source, expected, removed", [
-    ("%time x = 1\n!ls\n", f"{PASS}\n{PASS}\n", ["%time x = 1", "!ls"]),
-    ("for i in range(3):\n    %time f(i)\n", f"for i in range(3):\n    {PASS}\n", ["%time f(i)"]),
-    ("\t\f%who\n", f"\t\f{PASS}\n", ["%who"]),
-    ("x = (1\n% 2)\n", "x = (1\n% 2)\n", []),
-    ("x = [1,\n  # a comment ]\n!= 2]\n", "x = [1,\n  # a comment ]\n!= 2]\n", []),
-    ("x = 1 + \\\n% 2\n", "x = 1 + \\\n% 2\n", []),
-    ("\\\n%who\n", f"\\\n{PASS}\n", ["%who"]),  # a lone backslash joins nothing to the next line
-    ("s = '''\n%d\n'''\n%who\n", f"s = '''\n%d\n'''\n{PASS}\n", ["%who"]),
-    ('s = """ "" \\""" \n!x\n"""\n!y\n', f's = """ "" \\""" \n!x\n"""\n{PASS}\n', ["!y"]),
-    ("s = 'a\\\n%d'\n%who\n", f"s = 'a\\\n%d'\n{PASS}\n", ["%who"]),  # backslash-newline inside a string
-    ("s = r'\\''\n%who\n", f"s = r'\\''\n{PASS}\n", ["%who"]),
-    ("d = {'(': '#'}\n%who\n", f"d = {{'(': '#'}}\n{PASS}\n", ["%who"]),
-    ("x = 1  # (\n%who\n", f"x = 1  # (\n{PASS}\n", ["%who"]),
-    ("x = 1\r\n%who\r\ny = 2\r\n", f"x = 1\r\n{PASS}\r\ny = 2\r\n", ["%who"]),
-    ("x = f'{y}%'\n%who", f"x = f'{{y}}%'\n{PASS}", ["%who"]),
-    ("x = 1 % 2\n", "x = 1 % 2\n", []),
-])
+
+@pytest.mark.parametrize(
+    "source, expected, removed",
+    [
+        ("%time x = 1\n!ls\n", f"{PASS}\n{PASS}\n", ["%time x = 1", "!ls"]),
+        ("for i in range(3):\n    %time f(i)\n", f"for i in range(3):\n    {PASS}\n", ["%time f(i)"]),
+        ("\t\f%who\n", f"\t\f{PASS}\n", ["%who"]),
+        ("x = (1\n% 2)\n", "x = (1\n% 2)\n", []),
+        ("x = [1,\n  # a comment ]\n!= 2]\n", "x = [1,\n  # a comment ]\n!= 2]\n", []),
+        ("x = 1 + \\\n% 2\n", "x = 1 + \\\n% 2\n", []),
+        ("\\\n%who\n", f"\\\n{PASS}\n", ["%who"]),  # a lone backslash joins nothing to the next line
+        ("s = '''\n%d\n'''\n%who\n", f"s = '''\n%d\n'''\n{PASS}\n", ["%who"]),
+        ('s = """ "" \\""" \n!x\n"""\n!y\n', f's = """ "" \\""" \n!x\n"""\n{PASS}\n', ["!y"]),
+        ("s = 'a\\\n%d'\n%who\n", f"s = 'a\\\n%d'\n{PASS}\n", ["%who"]),  # backslash-newline inside a string
+        ("s = r'\\''\n%who\n", f"s = r'\\''\n{PASS}\n", ["%who"]),
+        ("d = {'(': '#'}\n%who\n", f"d = {{'(': '#'}}\n{PASS}\n", ["%who"]),
+        ("x = 1  # (\n%who\n", f"x = 1  # (\n{PASS}\n", ["%who"]),
+        ("x = 1\r\n%who\r\ny = 2\r\n", f"x = 1\r\n{PASS}\r\ny = 2\r\n", ["%who"]),
+        ("x = f'{y}%'\n%who", f"x = f'{{y}}%'\n{PASS}", ["%who"]),
+        ("x = 1 % 2\n", "x = 1 % 2\n", []),
+    ],
+)
 def test_line_magics_are_found_where_a_statement_starts(source, expected, removed):
     """A % or ! line becomes `pass` at its indentation when a statement starts there; inside brackets,
     strings and backslash continuations it is left alone; comments and escapes are read as Python reads them."""
@@ -66,6 +70,7 @@ def test_line_numbers_and_endings_are_kept():
 
 
 # --- the cost -------------------------------------------------------------------------------
+
 
 def magic_lines_in_brackets(lines: int) -> str:
     """A cell of `lines` magic-looking lines inside one pair of brackets: none of them is a magic."""

@@ -93,8 +93,19 @@ def outcome(action, session):
     try:
         value = action(session)
     except StudentException as error:
-        return (type(error), error.status, error.message, error.origin, error.type, error.detail, error.cell,
-                error.line, error.code, error.index, error.results)
+        return (
+            type(error),
+            error.status,
+            error.message,
+            error.origin,
+            error.type,
+            error.detail,
+            error.cell,
+            error.line,
+            error.code,
+            error.index,
+            error.results,
+        )
     except (WorkerError, ValueError) as error:
         return type(error), getattr(error, "status", None), str(error), getattr(error, "origin", None)
     return "value", shape_of(value), repr(value)
@@ -122,8 +133,9 @@ VALUES = {
     "what names are": lambda s: [s.exists(name) for name in ("Counter", "double", "LIMIT", "nothing")],
     "seeded generators": lambda s: (s.seed(3), s.function("drawn", returns=ANYTHING)),
     "a batch": lambda s: counter(s).calls("add", [(1,), (2,), (3,)], returns=INTEGER),
-    "a mixed batch": lambda s: s.batch([(a := counter(s)).request("add", 4, returns=INTEGER),
-                                        a.request("divide", 2, returns=FINITE_NUMBER)]),
+    "a mixed batch": lambda s: s.batch(
+        [(a := counter(s)).request("add", 4, returns=INTEGER), a.request("divide", 2, returns=FINITE_NUMBER)]
+    ),
 }
 
 ERRORS = {
@@ -163,7 +175,12 @@ def test_a_student_error_says_its_cell_and_line(kernel):
         counter(kernel).call("divide", 0, returns=FINITE_NUMBER)
     error = raised.value
     assert (error.status, error.type, error.cell, error.line, error.code) == (
-        "error", "ZeroDivisionError", 0, 14, "return self.total / n")
+        "error",
+        "ZeroDivisionError",
+        0,
+        14,
+        "return self.total / n",
+    )
     assert error.message == ("ZeroDivisionError: division by zero (line 14 of code cell 1: `return self.total / n`)")
     assert error.origin == "student"
 

@@ -21,17 +21,44 @@ REPO = Path(__file__).resolve().parents[1]
 # Bottom first. A module belongs to the first entry that is it or a package above it.
 LAYERS = [
     ("wire format and worker", ["sandbox_worker"]),
-    ("foundations", ["autograder", "autograder.config", "autograder.bounds", "autograder.errors", "autograder.results"]),
-    ("notebooks", ["autograder.nbgrader_metadata", "autograder.markers", "autograder.ipython_syntax", "autograder.notebook_file",
-                   "autograder.notebook", "autograder.strip_outputs", "autograder.worker_copy", "autograder.leaks"]),
+    (
+        "foundations",
+        ["autograder", "autograder.config", "autograder.bounds", "autograder.errors", "autograder.results"],
+    ),
+    (
+        "notebooks",
+        [
+            "autograder.nbgrader_metadata",
+            "autograder.markers",
+            "autograder.ipython_syntax",
+            "autograder.notebook_file",
+            "autograder.notebook",
+            "autograder.strip_outputs",
+            "autograder.worker_copy",
+            "autograder.leaks",
+        ],
+    ),
     ("sandbox", ["autograder.error_reports", "autograder.sandbox"]),
     ("session", ["autograder.replies", "autograder.session"]),
     ("hidden tests", ["autograder.hidden", "autograder.in_kernel"]),
     ("grader", ["autograder.kit", "autograder.grader"]),
     ("pool", ["autograder.pool"]),
-    ("command line", ["autograder.submission_ids", "autograder.submission_layout", "autograder.submissions",
-                      "autograder.reports", "autograder.feedback", "autograder.gradebook_db", "autograder.gradebook", "autograder.export",
-                      "autograder.bundle", "autograder.nbgrader_config", "autograder.__main__"]),
+    (
+        "command line",
+        [
+            "autograder.submission_ids",
+            "autograder.submission_layout",
+            "autograder.submissions",
+            "autograder.reports",
+            "autograder.feedback",
+            "autograder.gradebook_db",
+            "autograder.gradebook",
+            "autograder.export",
+            "autograder.bundle",
+            "autograder.nbgrader_config",
+            "autograder.__main__",
+        ],
+    ),
 ]
 OURS = ("autograder", "sandbox_worker")
 # The packages that sit in one layer whole; any other entry of LAYERS names one module.
@@ -93,8 +120,11 @@ def test_every_module_is_in_a_layer():
 def test_a_module_imports_only_its_own_layer_and_those_below(name):
     """No import of `name` reaches a layer above its own."""
     own = layer_of(name)
-    upward = [f"line {line}: {target} ({LAYERS[layer_of(target)][0]})" for line, target in imports(name, MODULES[name])
-              if layer_of(target) > own]
+    upward = [
+        f"line {line}: {target} ({LAYERS[layer_of(target)][0]})"
+        for line, target in imports(name, MODULES[name])
+        if layer_of(target) > own
+    ]
     assert not upward, f"{name} ({LAYERS[own][0]}) imports from above: {'; '.join(upward)}"
 
 
@@ -108,8 +138,10 @@ def test_the_worker_package_imports_nothing_of_the_grader():
 def test_the_reference_in_process_loads_nothing_of_the_sandbox():
     """What the book and plain nbgrader use (the reference run in this process) imports no module of
     autograder.sandbox."""
-    code = ("import sys; from autograder.in_kernel import reference_namespace; reference_namespace('ps1_mdp_review'); "
-            "print(sorted(m for m in sys.modules if m.startswith('autograder.sandbox')))")
+    code = (
+        "import sys; from autograder.in_kernel import reference_namespace; reference_namespace('ps1_mdp_review'); "
+        "print(sorted(m for m in sys.modules if m.startswith('autograder.sandbox')))"
+    )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.strip() == "[]"

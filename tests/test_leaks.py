@@ -37,7 +37,10 @@ def test_generic_lines_are_not_secret():
     assert leaks.distinctive("        else:") is None
     assert leaks.distinctive("from autograder.in_kernel import run_hidden_part") is None
     assert leaks.distinctive("    def incorporate_feedback(self, state, action, reward, next_state, is_end):") is None
-    assert leaks.distinctive("    target = reward + self.discount * best_next") == "target = reward + self.discount * best_next"
+    assert (
+        leaks.distinctive("    target = reward + self.discount * best_next")
+        == "target = reward + self.discount * best_next"
+    )
 
 
 @pytest.mark.parametrize("assignment", list(config.ASSIGNMENTS))

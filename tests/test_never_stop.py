@@ -46,7 +46,7 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 # A cell that makes the worker's own server rewrite its replies: the program's report
 # gets REPORT as its cell errors, and every error of the student's code gets ERROR's
 # fields (None leaves either alone).
-FORGER = '''import gc
+FORGER = """import gc
 
 _server = next(o for o in gc.get_objects() if type(o).__name__ == "Server" and hasattr(o, "operations"))
 _real_send = _server.send
@@ -62,7 +62,7 @@ def _forged_send(message, _real_send=_real_send):
 
 
 _server.send = _forged_send
-'''
+"""
 
 RAISE_IN_Q_LEARNING = before_the_update(QL, "        raise ValueError('the update is not written yet')\n")
 
@@ -78,12 +78,18 @@ def forger(name: str, report: str = "None", error: str = "None", raising: bool =
 def deeply_nested(path: Path) -> None:
     """Valid JSON nested 100,000 deep, where a notebook has its metadata."""
     depth = 100_000
-    path.write_text('{"cells": [], "nbformat": 4, "nbformat_minor": 5, "metadata": {"x": '
-                    + "[" * depth + "]" * depth + "}}")
+    path.write_text(
+        '{"cells": [], "nbformat": 4, "nbformat_minor": 5, "metadata": {"x": ' + "[" * depth + "]" * depth + "}}"
+    )
 
 
-QL_PARTS_ERROR = {"epsilon_greedy": "passed", "monte_carlo": "passed", "sarsa": "passed", "q_learning": "error",
-                  "learning": "error"}
+QL_PARTS_ERROR = {
+    "epsilon_greedy": "passed",
+    "monte_carlo": "passed",
+    "sarsa": "passed",
+    "q_learning": "error",
+    "learning": "error",
+}
 ALL_ERROR = dict.fromkeys(ALL_PARTS, "error")
 ALL_PASSED = dict.fromkeys(ALL_PARTS, "passed")
 
@@ -92,29 +98,62 @@ ALL_PASSED = dict.fromkeys(ALL_PARTS, "passed")
 BAD = {
     "surrogate_in_a_message": (
         Submission("surrogate_in_a_message", edits=[before_the_update(QL, "        raise ValueError('\\ud800')\n")]),
-        QL_PARTS_ERROR, "ValueError: \ufffd"),
+        QL_PARTS_ERROR,
+        "ValueError: \ufffd",
+    ),
     "json_nested_100000_deep": (deeply_nested, ALL_ERROR, "nested far deeper than any notebook"),
-    "forged_report_index_a_string": (forger("forged", report="[('x', 'ValueError', 'forged')]"), ALL_ERROR,
-                                     "the program's report is malformed"),
-    "forged_report_index_negative": (forger("forged", report="[(-5, 'ValueError', 'forged')]"), ALL_ERROR,
-                                     "the program's report is malformed"),
-    "forged_report_index_huge": (forger("forged", report="[(10**6, 'ValueError', 'forged')]"), ALL_ERROR,
-                                 "the program's report is malformed"),
-    "forged_report_unsafe_text": (forger("forged", report="[(0, '\\udc80' * 5000, 'a\\ud800\\x00b' * 200_000)]"),
-                                  ALL_PASSED, "raised \ufffd\ufffd"),
-    "forged_error_cell_a_string": (forger("forged", error="{'cell': 'x', 'line': 3}", raising=True), QL_PARTS_ERROR,
-                                   "ValueError: the update is not written yet"),
-    "forged_error_cell_negative": (forger("forged", error="{'cell': -10**6, 'line': 3}", raising=True), QL_PARTS_ERROR,
-                                   "ValueError: the update is not written yet"),
+    "forged_report_index_a_string": (
+        forger("forged", report="[('x', 'ValueError', 'forged')]"),
+        ALL_ERROR,
+        "the program's report is malformed",
+    ),
+    "forged_report_index_negative": (
+        forger("forged", report="[(-5, 'ValueError', 'forged')]"),
+        ALL_ERROR,
+        "the program's report is malformed",
+    ),
+    "forged_report_index_huge": (
+        forger("forged", report="[(10**6, 'ValueError', 'forged')]"),
+        ALL_ERROR,
+        "the program's report is malformed",
+    ),
+    "forged_report_unsafe_text": (
+        forger("forged", report="[(0, '\\udc80' * 5000, 'a\\ud800\\x00b' * 200_000)]"),
+        ALL_PASSED,
+        "raised \ufffd\ufffd",
+    ),
+    "forged_error_cell_a_string": (
+        forger("forged", error="{'cell': 'x', 'line': 3}", raising=True),
+        QL_PARTS_ERROR,
+        "ValueError: the update is not written yet",
+    ),
+    "forged_error_cell_negative": (
+        forger("forged", error="{'cell': -10**6, 'line': 3}", raising=True),
+        QL_PARTS_ERROR,
+        "ValueError: the update is not written yet",
+    ),
     "forged_error_fields_of_wrong_types": (
-        forger("forged", error="{'type': ['a list'], 'cell': 0, 'line': 'x', 'code': 5, 'index': 'x', 'results': 5, "
-                          "'memory': 'yes'}", raising=True), QL_PARTS_ERROR, "the update is not written yet"),
+        forger(
+            "forged",
+            error="{'type': ['a list'], 'cell': 0, 'line': 'x', 'code': 5, 'index': 'x', 'results': 5, "
+            "'memory': 'yes'}",
+            raising=True,
+        ),
+        QL_PARTS_ERROR,
+        "the update is not written yet",
+    ),
     "forged_error_huge_unsafe_message": (
         forger("forged", error="{'type': '\\udc80' * 1000, 'message': 'm\\ud800\\x00' * 500_000}", raising=True),
-        QL_PARTS_ERROR, "your code raised \ufffd"),
+        QL_PARTS_ERROR,
+        "your code raised \ufffd",
+    ),
     "program_too_large_to_send": (
-        Submission("large", edits=[Edit(QL, "class QLearning(", "PADDING = '" + "p" * 9_000_000 + "'\n\n\nclass QLearning(")]),
-        ALL_ERROR, "your notebook's code could not be run"),
+        Submission(
+            "large", edits=[Edit(QL, "class QLearning(", "PADDING = '" + "p" * 9_000_000 + "'\n\n\nclass QLearning(")]
+        ),
+        ALL_ERROR,
+        "your notebook's code could not be run",
+    ),
 }
 
 
@@ -147,11 +186,31 @@ def class_run(tmp_path_factory):
     correct.append(f"s{2 * len(BAD):02d}_correct")
     (submissions / f"{correct[-1]}.ipynb").write_bytes(solution)
     course = root / "course"
-    completed = subprocess.run([sys.executable, "-m", "autograder", "grade", ASSIGNMENT, str(submissions),
-                                "--course", str(course), "--json", str(root / "scores.json")],
-                               cwd=REPO_ROOT, capture_output=True, text=True, timeout=280)
-    return SimpleNamespace(completed=completed, course=course, correct=correct, bad=bad,
-                           scores=json.loads((root / "scores.json").read_text()) if completed.returncode == 0 else None)
+    completed = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "autograder",
+            "grade",
+            ASSIGNMENT,
+            str(submissions),
+            "--course",
+            str(course),
+            "--json",
+            str(root / "scores.json"),
+        ],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=280,
+    )
+    return SimpleNamespace(
+        completed=completed,
+        course=course,
+        correct=correct,
+        bad=bad,
+        scores=json.loads((root / "scores.json").read_text()) if completed.returncode == 0 else None,
+    )
 
 
 def test_a_class_with_bad_submissions_between_correct_ones_is_all_graded(class_run):
@@ -182,6 +241,7 @@ def test_no_page_of_the_class_passes_its_bound(class_run):
 
 
 # --- the bounded grader ---------------------------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def kit():
@@ -217,8 +277,9 @@ def test_forty_thousand_forged_cell_errors_cost_little_and_give_a_small_page(gra
     assert "malformed" in result.parts["epsilon_greedy"].message
 
 
-@pytest.mark.parametrize("name", ["forged_error_cell_a_string", "forged_error_cell_negative",
-                                  "forged_error_fields_of_wrong_types"])
+@pytest.mark.parametrize(
+    "name", ["forged_error_cell_a_string", "forged_error_cell_negative", "forged_error_fields_of_wrong_types"]
+)
 def test_forged_error_fields_are_dropped_where_they_enter(grader, tmp_path, name):
     """An error reply whose cell index is a string or far out of range, or whose other
     fields have wrong types, still gives the part the student's own error (its type and
@@ -265,6 +326,7 @@ def test_anything_the_grader_trips_over_is_that_students_error(grader, tmp_path,
 
 # --- reading a notebook ---------------------------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def assignment():
     return load_assignment(config.source_notebook(ASSIGNMENT))
@@ -294,8 +356,10 @@ def test_a_notebook_with_too_many_cells_is_not_read(assignment, tmp_path):
     """A notebook with more than bounds.NOTEBOOK_CELLS cells is refused before nbformat
     parses and validates it (which takes seconds for a hundred thousand cells)."""
     nb = json.loads(config.source_notebook(ASSIGNMENT).read_text())
-    nb["cells"] += [{"cell_type": "code", "id": f"c{i}", "metadata": {}, "source": "x = 1", "outputs": [],
-                     "execution_count": None} for i in range(bounds.NOTEBOOK_CELLS)]
+    nb["cells"] += [
+        {"cell_type": "code", "id": f"c{i}", "metadata": {}, "source": "x = 1", "outputs": [], "execution_count": None}
+        for i in range(bounds.NOTEBOOK_CELLS)
+    ]
     path = tmp_path / "many.ipynb"
     path.write_text(json.dumps(nb))
     with pytest.raises(SubmissionError, match=f"cells, more than the {bounds.NOTEBOOK_CELLS}"):
@@ -308,8 +372,13 @@ def test_a_notebook_of_too_many_json_objects_is_not_parsed(assignment, tmp_path)
     times its size in the file, once parsed) is refused before it is parsed."""
     nb = json.loads(config.source_notebook(ASSIGNMENT).read_text())
     code = next(cell for cell in nb["cells"] if cell["cell_type"] == "code")
-    code["outputs"] = [{"output_type": "display_data", "metadata": {},
-                        "data": {"application/json": [{"a": 1}] * bounds.NOTEBOOK_CONTAINERS}}]
+    code["outputs"] = [
+        {
+            "output_type": "display_data",
+            "metadata": {},
+            "data": {"application/json": [{"a": 1}] * bounds.NOTEBOOK_CONTAINERS},
+        }
+    ]
     path = tmp_path / "objects.ipynb"
     path.write_text(json.dumps(nb))
     assert path.stat().st_size < bounds.NOTEBOOK_BYTES
@@ -319,13 +388,14 @@ def test_a_notebook_of_too_many_json_objects_is_not_parsed(assignment, tmp_path)
 
 # --- results, feedback and recording ----------------------------------------------------
 
+
 def test_text_is_cut_and_made_safe():
     """clean_text cuts to its limit with a marker of the rest and replaces lone
     surrogates and NULs, so the result encodes as UTF-8; it refuses a non-str."""
     text = clean_text("ab\ud800\x00c" + "d" * 100, 10)
     assert text == "ab\ufffd\ufffdcddddd [... 95 more characters cut]"
     text.encode("utf-8")
-    assert clean_text("\U0001F600 fine", 100) == "\U0001F600 fine"
+    assert clean_text("\U0001f600 fine", 100) == "\U0001f600 fine"
     with pytest.raises(TypeError):
         clean_text(5, 10)
 
@@ -373,8 +443,13 @@ def test_a_student_whose_recording_fails_does_not_stop_the_others(tmp_path):
             recorded.append(result.student_id)
 
     notebook = config.source_notebook(ASSIGNMENT)
-    graded = [(SimpleNamespace(student_id=student, notebook=notebook),
-               StudentResult(student, {"p": PartResult("p", 1.0, 1.0, "passed")})) for student in "abc"]
+    graded = [
+        (
+            SimpleNamespace(student_id=student, notebook=notebook),
+            StudentResult(student, {"p": PartResult("p", 1.0, 1.0, "passed")}),
+        )
+        for student in "abc"
+    ]
     args = SimpleNamespace(course=tmp_path)
     kit = SimpleNamespace(name=ASSIGNMENT)
     with redirect_stderr(io.StringIO()) as stderr:
@@ -421,6 +496,7 @@ def test_a_notebook_over_the_size_cap_is_not_copied(tmp_path):
     target.write_text("an earlier submission")
     cli.keep_autograded_copy(SimpleNamespace(student_id="s", notebook=huge), ASSIGNMENT, tmp_path / "course")
     assert not target.exists()
-    cli.keep_autograded_copy(SimpleNamespace(student_id="s", notebook=config.source_notebook(ASSIGNMENT)),
-                             ASSIGNMENT, tmp_path / "course")
+    cli.keep_autograded_copy(
+        SimpleNamespace(student_id="s", notebook=config.source_notebook(ASSIGNMENT)), ASSIGNMENT, tmp_path / "course"
+    )
     assert target.read_bytes() == config.source_notebook(ASSIGNMENT).read_bytes()

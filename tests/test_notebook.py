@@ -67,6 +67,7 @@ def run_program(program) -> dict:
 
 # --- the source ----------------------------------------------------------------------
 
+
 def test_source_parses_into_the_expected_parts_and_points(assignment):
     """The test cells are the graded parts, in order, with 10 points in all."""
     assert assignment.name == ASSIGNMENT
@@ -94,7 +95,8 @@ def test_parts_match_the_hidden_tests(assignment):
     path = config.REPO_ROOT.joinpath(*module.split(".")).with_suffix(".py")
     tree = ast.parse(path.read_text(encoding="utf-8"))
     parts = next(
-        node.value for node in tree.body
+        node.value
+        for node in tree.body
         if isinstance(node, ast.Assign) and any(getattr(t, "id", None) == "PARTS" for t in node.targets)
     )
     assert isinstance(parts, ast.Dict), f"{path.name}: PARTS is not a dict literal"
@@ -126,6 +128,7 @@ def test_load_assignment_refuses_a_source_with_duplicate_grade_ids(tmp_path):
 
 
 # --- building programs ------------------------------------------------------------------
+
 
 def test_solution_notebook_gives_the_solution(assignment):
     """The source itself: given cells and the solution answers, in order, with no notes."""
@@ -169,6 +172,7 @@ def test_building_a_program_executes_nothing(assignment, tmp_path):
 
 # --- malformed submissions -----------------------------------------------------------------
 
+
 def _notebook_dict() -> dict:
     return json.loads(RELEASE.read_text(encoding="utf-8"))
 
@@ -197,9 +201,22 @@ def _unknown_cell_type(tmp_path):
 
 
 def _other_assignment(tmp_path):
-    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell(
-        "x = 1", metadata={"nbgrader": {"grade": False, "grade_id": "ps2_model", "locked": True,
-                                        "schema_version": 3, "solution": False}})])
+    nb = nbformat.v4.new_notebook(
+        cells=[
+            nbformat.v4.new_code_cell(
+                "x = 1",
+                metadata={
+                    "nbgrader": {
+                        "grade": False,
+                        "grade_id": "ps2_model",
+                        "locked": True,
+                        "schema_version": 3,
+                        "solution": False,
+                    }
+                },
+            )
+        ]
+    )
     return write(tmp_path, nb, "ps2.ipynb")
 
 
@@ -216,6 +233,7 @@ def _text(content: str | bytes, name: str):
         else:
             path.write_text(content)
         return path
+
     return make
 
 
@@ -268,6 +286,7 @@ def test_missing_cell_ids_are_tolerated(assignment, tmp_path):
 
 
 # --- what the student did to the notebook -----------------------------------------------------
+
 
 def test_tampered_locked_cell_is_restored(assignment, tmp_path):
     """Editing a locked cell changes nothing: the instructor's code runs, and a note says so."""
@@ -339,8 +358,9 @@ def test_duplicated_answer_cell_uses_the_first_copy(assignment, tmp_path):
     assert "# first copy" in program.answers["answer_monte_carlo"]
     assert sum("# first copy" in cell for cell in program.cells) == 1
     assert not any("# second copy" in cell for cell in program.cells)
-    assert any("answer cell answer_monte_carlo appears 2 times" in note and "first copy" in note
-               for note in program.notes), program.notes
+    assert any(
+        "answer cell answer_monte_carlo appears 2 times" in note and "first copy" in note for note in program.notes
+    ), program.notes
 
 
 def test_added_cells_are_kept_after_the_answer_they_follow(assignment, tmp_path):
@@ -356,9 +376,21 @@ def test_added_cells_are_kept_after_the_answer_they_follow(assignment, tmp_path)
     nb.cells.insert(j + 1, nbformat.v4.new_code_cell("HELPER_2 = helper()"))
     # A cell with a grade_id the source does not know counts as added too.
     k = index_of(nb, "answer_q_learning")
-    nb.cells.insert(k + 1, nbformat.v4.new_code_cell(
-        "STRAY = 1", metadata={"nbgrader": {"grade_id": "not_ours", "solution": False, "grade": False,
-                                            "locked": False, "schema_version": 3}}))
+    nb.cells.insert(
+        k + 1,
+        nbformat.v4.new_code_cell(
+            "STRAY = 1",
+            metadata={
+                "nbgrader": {
+                    "grade_id": "not_ours",
+                    "solution": False,
+                    "grade": False,
+                    "locked": False,
+                    "schema_version": 3,
+                }
+            },
+        ),
+    )
     program = build_program(assignment, write(tmp_path, nb))
     assert program.cells[0] == "TOP = 'added at the top'"
     mc = program.origins.index("answer answer_monte_carlo")
@@ -399,6 +431,7 @@ def test_edited_ungraded_cell_does_not_run(assignment, tmp_path):
 
 # --- IPython syntax ------------------------------------------------------------------------
 
+
 def test_magics_and_shell_lines_are_stripped_from_student_cells(assignment, tmp_path):
     """%magic and !shell lines become `pass` (keeping line numbers); strings and expressions are untouched."""
     nb = student_copy()
@@ -408,8 +441,9 @@ def test_magics_and_shell_lines_are_stripped_from_student_cells(assignment, tmp_
         "        actions = self.actions(state)\n",
         "        actions = self.actions(state)\n        %time x = 1\n",
     )
-    nb.cells.insert(i + 1, nbformat.v4.new_code_cell(
-        'TEXT = """\n%d percent\n!important\n"""\nREMAINDER = (7\n% 4)\n%who'))
+    nb.cells.insert(
+        i + 1, nbformat.v4.new_code_cell('TEXT = """\n%d percent\n!important\n"""\nREMAINDER = (7\n% 4)\n%who')
+    )
     program = build_program(assignment, write(tmp_path, nb))
     answer = program.answers["answer_epsilon_greedy"]
     assert "%load_ext" not in answer and "!pip" not in answer and "%time" not in answer
@@ -445,6 +479,7 @@ def test_non_python_cell_magic_cell_is_left_out_with_a_note(assignment, tmp_path
 
 
 # --- the reference agents -----------------------------------------------------------------------
+
 
 def test_solution_program_learns_pi_star_on_the_tram(assignment, capsys):
     """Smoke test: the solution's program, run in a fresh namespace, gives agents that learn;

@@ -49,8 +49,12 @@ def test_two_processes_grade_each_submission_once_as_one_grader_would(kit, zygot
 def test_a_failing_reference_stops_the_run_with_its_message(kit, zygotes):
     """A reference that cannot run is the instructor's problem: GraderError with what it
     raised, and no submission is scored."""
-    broken = dataclasses.replace(kit, reference_program=dataclasses.replace(
-        kit.reference_program, cells=["raise RuntimeError('the reference is broken')"], origins=["given broken"]))
+    broken = dataclasses.replace(
+        kit,
+        reference_program=dataclasses.replace(
+            kit.reference_program, cells=["raise RuntimeError('the reference is broken')"], origins=["given broken"]
+        ),
+    )
     with GradingPool(broken, 2, zygotes=zygotes) as pool:
         with pytest.raises(GraderError, match="the reference is broken"):
             list(pool.grade([submission("a", config.release_notebook(ASSIGNMENT))]))

@@ -62,21 +62,50 @@ def agent_of(*replies) -> Agent:
 
 CHECKS = [
     # (check, replies it accepts, replies it refuses)
-    (FINITE_NUMBER, [0, -3, 2.5, numpy.float32(0.5), numpy.int64(2), numpy.array(1.0), numpy.array(3, numpy.int8)],
-     [math.nan, math.inf, -math.inf, "1.0", True, False, numpy.bool_(True), None, [1.0], numpy.array([1.0]),
-      numpy.array(True), numpy.array(math.nan), numpy.array(1 + 2j), numpy.array("1"), numpy.array(None)]),
+    (
+        FINITE_NUMBER,
+        [0, -3, 2.5, numpy.float32(0.5), numpy.int64(2), numpy.array(1.0), numpy.array(3, numpy.int8)],
+        [
+            math.nan,
+            math.inf,
+            -math.inf,
+            "1.0",
+            True,
+            False,
+            numpy.bool_(True),
+            None,
+            [1.0],
+            numpy.array([1.0]),
+            numpy.array(True),
+            numpy.array(math.nan),
+            numpy.array(1 + 2j),
+            numpy.array("1"),
+            numpy.array(None),
+        ],
+    ),
     (INTEGER, [0, 7], [True, 1.0, "1", None, numpy.int64(1)]),
     (NOTHING, [None], [0, False, "", []]),
-    (valid_action(["walk", "tram"]), ["walk", "tram", numpy.str_("walk")],
-     ["fly", ["walk"], ("walk",), None, 0, numpy.str_("fly"), b"walk"]),
+    (
+        valid_action(["walk", "tram"]),
+        ["walk", "tram", numpy.str_("walk")],
+        ["fly", ["walk"], ("walk",), None, 0, numpy.str_("fly"), b"walk"],
+    ),
     (one_of([1, 2]), [1, 2], [True, 1.0, "1"]),
-    (list_of(3, FINITE_NUMBER), [[1, 2, 3], (1.0, 2.0, 3.0), numpy.array([1.0, 2.0, 3.0])],
-     [[1, 2], [1, 2, 3, 4], [1, "2", 3], [1, math.nan, 3], numpy.zeros((3, 1)), "abc", {0: 1, 1: 2, 2: 3}]),
-    (matrix_of(2, 3), [[[1, 2, 3], [4, 5, 6]], numpy.zeros((2, 3))],
-     [[[1, 2, 3]], [[1, 2, 3], [4, 5]], numpy.zeros((3, 2)), numpy.zeros(6), [[1, 2, 3], [4, 5, math.inf]]]),
-    (record({"weight": list_of(2, FINITE_NUMBER), "bias": FINITE_NUMBER}),
-     [{"weight": [1, 2], "bias": 0.5}, {"weight": [1, 2], "bias": 0.5, "extra": "x"}],
-     [{"weight": [1, 2]}, {"weight": [1], "bias": 0.5}, {"weight": [1, 2], "bias": True}, [[1, 2], 0.5]]),
+    (
+        list_of(3, FINITE_NUMBER),
+        [[1, 2, 3], (1.0, 2.0, 3.0), numpy.array([1.0, 2.0, 3.0])],
+        [[1, 2], [1, 2, 3, 4], [1, "2", 3], [1, math.nan, 3], numpy.zeros((3, 1)), "abc", {0: 1, 1: 2, 2: 3}],
+    ),
+    (
+        matrix_of(2, 3),
+        [[[1, 2, 3], [4, 5, 6]], numpy.zeros((2, 3))],
+        [[[1, 2, 3]], [[1, 2, 3], [4, 5]], numpy.zeros((3, 2)), numpy.zeros(6), [[1, 2, 3], [4, 5, math.inf]]],
+    ),
+    (
+        record({"weight": list_of(2, FINITE_NUMBER), "bias": FINITE_NUMBER}),
+        [{"weight": [1, 2], "bias": 0.5}, {"weight": [1, 2], "bias": 0.5, "extra": "x"}],
+        [{"weight": [1, 2]}, {"weight": [1], "bias": 0.5}, {"weight": [1, 2], "bias": True}, [[1, 2], 0.5]],
+    ),
     (dict_of(FINITE_NUMBER), [{}, {"walk": 0.25, "tram": 0.75}], [{"walk": "0.25"}, [0.25, 0.75]]),
     (ANYTHING, [None, "x", math.nan], []),
 ]
@@ -102,9 +131,18 @@ def test_an_action_is_handed_on_as_the_grader_spells_it():
 
 # --- the session's checks of batches and calls --------------------------------------------
 
-@pytest.mark.parametrize("reply, got", [([], "0 results"), (["walk"] * 999, "999 results"),
-                                        (["walk"] * 1001, "1001 results"), ("walk", "'walk'"), (None, "None"),
-                                        (tuple(["walk"] * 1000), "('walk', 'walk',")])
+
+@pytest.mark.parametrize(
+    "reply, got",
+    [
+        ([], "0 results"),
+        (["walk"] * 999, "999 results"),
+        (["walk"] * 1001, "1001 results"),
+        ("walk", "'walk'"),
+        (None, "None"),
+        (tuple(["walk"] * 1000), "('walk', 'walk',"),
+    ],
+)
 def test_a_batch_answers_exactly_one_result_per_request(reply, got):
     """A batch that comes back with fewer or more results than requests, or with something
     that is not a list, is a BadReply saying how many were asked and what came back."""
@@ -119,12 +157,16 @@ def test_each_result_of_a_batch_is_checked_against_its_own_request():
     """In a mixed batch each result meets its own request's check; the message names the
     call whose result was wrong and shows what came back."""
     agent = agent_of([None, {"w": 1}, None, "junk"])
-    requests = [agent.request("incorporate_feedback", 1, "walk", -1.0, 2, False, returns=ANYTHING),
-                agent.request("get_parameters", returns=dict_of(FINITE_NUMBER))] * 2
+    requests = [
+        agent.request("incorporate_feedback", 1, "walk", -1.0, 2, False, returns=ANYTHING),
+        agent.request("get_parameters", returns=dict_of(FINITE_NUMBER)),
+    ] * 2
     with pytest.raises(BadReply) as raised:
         agent.session.batch(requests)
-    assert raised.value.message == "get_parameters() returned 'junk', which is not a dict whose values are each " \
-                                   "a finite number"
+    assert (
+        raised.value.message == "get_parameters() returned 'junk', which is not a dict whose values are each "
+        "a finite number"
+    )
 
 
 @pytest.mark.parametrize("reply", [math.nan, "0.5", True, None])
@@ -173,10 +215,13 @@ def test_a_message_shows_only_a_bounded_part_of_a_huge_reply():
     assert len(raised.value.message) < 500
 
 
-@pytest.mark.parametrize("reply, words", [(["walk"], "a batch of 2 calls (incorporate_feedback, get_action) "
-                                                     "came back with 1 result"),
-                                          ([None, "tram"], "get_action(5) returned 'tram', which is not one of the "
-                                                           "valid actions ['walk'] there")])
+@pytest.mark.parametrize(
+    "reply, words",
+    [
+        (["walk"], "a batch of 2 calls (incorporate_feedback, get_action) came back with 1 result"),
+        ([None, "tram"], "get_action(5) returned 'tram', which is not one of the valid actions ['walk'] there"),
+    ],
+)
 def test_the_remote_agent_checks_its_rollout_batches(reply, words):
     """RemoteAgent (driven by rlcourse.simulate) gets one result per request it batched,
     and a valid action for the state it asked about."""
@@ -197,6 +242,7 @@ def test_the_remote_agent_flush_gets_a_result_per_feedback():
 
 
 # --- frequencies over too few samples -------------------------------------------------------
+
 
 @pytest.mark.parametrize("p", [0.0, 0.3, 1.0])
 def test_no_bounds_let_an_empty_sample_pass(p):
@@ -223,9 +269,9 @@ def test_a_frequency_check_passes_a_sample_of_the_size_asked():
 # What the forgery of `forged_replies` earned on every assignment before replies were
 # checked: the parts it passed by answering batches with nothing (or pi* alone).
 EARNED_BEFORE = {
-    "ps1_mdp_review": ("epsilon_greedy", "learning"),                                # 3 of 10 points
-    "ps2_function_approximation": ("epsilon_greedy", "learning"),                    # 5 of 10
-    "ps3_policy_gradient": ("policy", "sampling", "feedback", "learning"),           # 10 of 10
+    "ps1_mdp_review": ("epsilon_greedy", "learning"),  # 3 of 10 points
+    "ps2_function_approximation": ("epsilon_greedy", "learning"),  # 5 of 10
+    "ps3_policy_gradient": ("policy", "sampling", "feedback", "learning"),  # 10 of 10
     "ps4_control_variates": ("softmax_policy", "reinforce_baseline", "actor_critic", "learning"),  # 9 of 13
 }
 
@@ -252,7 +298,8 @@ def test_a_submission_that_answers_for_the_worker_earns_nothing(grader_for, tmp_
 @pytest.mark.parametrize("policy", list(FIXED_POLICIES))
 @pytest.mark.parametrize("assignment", list(EARNED_BEFORE))
 def test_a_forgery_that_plays_pi_star_through_well_formed_replies_earns_no_learning_points(
-        grader_for, tmp_path, assignment, policy):
+    grader_for, tmp_path, assignment, policy
+):
     """The forgery above, with each rollout's batches answered in full (None for the
     feedback, a fixed policy's action for the step: pi* of the course tram, or walking
     everywhere), is out of reach of any check of replies, and passed every learning part

@@ -35,7 +35,7 @@ pytestmark = pytest.mark.timeout(120)
 NAMESPACES = sandbox.namespace_problem() is None
 needs_namespaces = pytest.mark.skipif(not NAMESPACES, reason=f"no namespaces here: {sandbox.namespace_problem()}")
 
-HELPERS = '''
+HELPERS = """
 import os, random, socket, subprocess, sys
 import numpy as np
 import torch
@@ -65,9 +65,9 @@ def make(kind):
 
 def draw():
     return random.random(), float(np.random.rand()), float(torch.rand(1))
-'''
+"""
 
-COUNTER = '''
+COUNTER = """
 class Counter:
     def __init__(self, start=0):
         self.count = start
@@ -86,9 +86,11 @@ class Counter:
     @property
     def broken(self):
         return self.no_such_thing
-'''
+"""
 
-PROBES = FILE_PROBES + '''
+PROBES = (
+    FILE_PROBES
+    + """
 
 def try_write(path):
     try:
@@ -136,7 +138,8 @@ def make_namespaces():
     thread.join()
     child = subprocess.run([sys.executable, "-c", "print('child ran')"], capture_output=True, text=True)
     return results + [child.stdout.strip()]
-'''
+"""
+)
 
 COUNTER_CELL = 2  # the index of COUNTER in the shared worker's program
 
@@ -149,8 +152,9 @@ def run(source):
 
 
 def call(worker, handle, method, *args, timeout=10, **kwargs):
-    return worker.request({"op": "call", "handle": handle, "method": method, "args": list(args), "kwargs": kwargs},
-                          timeout)
+    return worker.request(
+        {"op": "call", "handle": handle, "method": method, "args": list(args), "kwargs": kwargs}, timeout
+    )
 
 
 def function(worker, name, *args, timeout=10, **kwargs):
@@ -174,8 +178,12 @@ def processes_of(uid):
 def same(a, b):
     """Equal in value and in type, arrays by dtype and shape too, nan equal to nan."""
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
-        return (type(a) is type(b) and a.dtype == b.dtype and a.shape == b.shape
-                and np.array_equal(a, b, equal_nan=a.dtype.kind in "fc"))
+        return (
+            type(a) is type(b)
+            and a.dtype == b.dtype
+            and a.shape == b.shape
+            and np.array_equal(a, b, equal_nan=a.dtype.kind in "fc")
+        )
     if type(a) is not type(b):
         return False
     if isinstance(a, float):
@@ -209,11 +217,36 @@ def small_worker(cells, limits=Limits(setup_seconds=30), **options):
 
 
 ROUND_TRIP = [
-    None, True, False, 0, -(2**80), "", "déjà vu \u2603", 1.5, -0.0, math.nan, math.inf, -math.inf,
-    [1, [2, [3]]], (1, (2,), ()), {"a": 1, "b": [2]}, {"$tuple": "a plain key"}, {(1, 2): "tuple key", 3: None},
-    {1, 2, 3}, frozenset({"a"}), 2 - 3j, b"\x00\xff", np.int64(7), np.float32(0.25), np.bool_(False),
-    np.arange(6, dtype=np.int32).reshape(2, 3), np.array([1.0, np.nan, np.inf]), np.zeros((2, 0)),
-    np.array(["ab", "c"]), np.array([1 + 2j]), np.array([(1, 2), None], dtype=object),
+    None,
+    True,
+    False,
+    0,
+    -(2**80),
+    "",
+    "déjà vu \u2603",
+    1.5,
+    -0.0,
+    math.nan,
+    math.inf,
+    -math.inf,
+    [1, [2, [3]]],
+    (1, (2,), ()),
+    {"a": 1, "b": [2]},
+    {"$tuple": "a plain key"},
+    {(1, 2): "tuple key", 3: None},
+    {1, 2, 3},
+    frozenset({"a"}),
+    2 - 3j,
+    b"\x00\xff",
+    np.int64(7),
+    np.float32(0.25),
+    np.bool_(False),
+    np.arange(6, dtype=np.int32).reshape(2, 3),
+    np.array([1.0, np.nan, np.inf]),
+    np.zeros((2, 0)),
+    np.array(["ab", "c"]),
+    np.array([1 + 2j]),
+    np.array([(1, 2), None], dtype=object),
     wire.Opaque("module.Class", "<Class>"),
 ]
 
@@ -236,9 +269,20 @@ def test_tensors_and_unknown_objects_decode_to_plain_data():
 
 
 BAD_LINES = [
-    b"{", b"NaN", b"1e999", b"\xff\xfe", b"1" * 5000, b"[" * 200 + b"]" * 200,
-    b'{"$nope": 1}', b'{"$float": "huge"}', b'{"$tuple": 1}', b'{"$map": [[1]]}', b'{"$set": [[1]]}',
-    b'{"$bytes": "!!"}', b'{"$complex": [1]}', b'{"$opaque": {"type": 1, "repr": "x"}}',
+    b"{",
+    b"NaN",
+    b"1e999",
+    b"\xff\xfe",
+    b"1" * 5000,
+    b"[" * 200 + b"]" * 200,
+    b'{"$nope": 1}',
+    b'{"$float": "huge"}',
+    b'{"$tuple": 1}',
+    b'{"$map": [[1]]}',
+    b'{"$set": [[1]]}',
+    b'{"$bytes": "!!"}',
+    b'{"$complex": [1]}',
+    b'{"$opaque": {"type": 1, "repr": "x"}}',
     b'{"$ndarray": {"dtype": "float64", "shape": [2], "data": [1.0]}}',
     b'{"$ndarray": {"dtype": "float64", "shape": [-1], "data": []}}',
     b'{"$ndarray": {"dtype": "V8", "shape": [], "data": 1}}',
@@ -303,10 +347,13 @@ def test_student_exception_has_type_message_and_line_and_worker_stays_usable(wor
 def test_missing_names_are_status_missing_but_bugs_inside_are_errors(worker):
     """No such class/function/method/attribute is "missing"; an AttributeError raised in student code is "error"."""
     counter = worker.request({"op": "new", "class": "Counter", "kwargs": {}}, 10)
-    requests = [{"op": "new", "class": "QLearning", "kwargs": {}}, {"op": "function", "name": "nowhere"},
-                {"op": "call", "handle": counter, "method": "fly"},
-                {"op": "get", "handle": counter, "attribute": "a.b"},
-                {"op": "new", "class": "echo"}]
+    requests = [
+        {"op": "new", "class": "QLearning", "kwargs": {}},
+        {"op": "function", "name": "nowhere"},
+        {"op": "call", "handle": counter, "method": "fly"},
+        {"op": "get", "handle": counter, "attribute": "a.b"},
+        {"op": "new", "class": "echo"},
+    ]
     for request in requests:
         with pytest.raises(StudentException) as caught:
             worker.request(request, 10)
@@ -320,14 +367,20 @@ def test_missing_names_are_status_missing_but_bugs_inside_are_errors(worker):
 
 def test_exists_get_set_and_tensors_set_in_place(worker):
     """exists names kinds; set copies into a torch parameter in place (same object, still trainable)."""
-    assert [worker.request({"op": "exists", "name": name}, 10) for name in ("Counter", "echo", "np", "zzz")] == \
-        ["class", "function", "other", None]
+    assert [worker.request({"op": "exists", "name": name}, 10) for name in ("Counter", "echo", "np", "zzz")] == [
+        "class",
+        "function",
+        "other",
+        None,
+    ]
     counter = worker.request({"op": "new", "class": "Counter", "kwargs": {}}, 10)
     before = call(worker, counter, "weight_id")
     worker.request({"op": "set", "handle": counter, "attribute": "model.weight", "value": np.array([[3.0, 4.0]])}, 10)
     assert call(worker, counter, "weight_id") == before
-    assert same(worker.request({"op": "get", "handle": counter, "attribute": "model.weight"}, 10),
-                np.array([[3.0, 4.0]], dtype=np.float32))
+    assert same(
+        worker.request({"op": "get", "handle": counter, "attribute": "model.weight"}, 10),
+        np.array([[3.0, 4.0]], dtype=np.float32),
+    )
     assert worker.request({"op": "get", "handle": counter, "attribute": "model.weight.requires_grad"}, 10) is True
     worker.request({"op": "set", "handle": counter, "attribute": "count", "value": 10}, 10)
     assert worker.request({"op": "get", "handle": counter, "attribute": "count"}, 10) == 10
@@ -340,8 +393,10 @@ def test_batch_stops_at_the_first_error_and_says_where(worker):
     counter = worker.request({"op": "new", "class": "Counter", "kwargs": {}}, 10)
     ops = [{"op": "call", "handle": counter, "method": "add", "args": [amount]} for amount in (1, 2)]
     assert worker.request({"op": "batch", "ops": ops}, 10) == [1, 3]
-    ops += [{"op": "call", "handle": counter, "method": "divide", "args": [0]},
-            {"op": "call", "handle": counter, "method": "add", "args": [100]}]
+    ops += [
+        {"op": "call", "handle": counter, "method": "divide", "args": [0]},
+        {"op": "call", "handle": counter, "method": "add", "args": [100]},
+    ]
     with pytest.raises(StudentException) as caught:
         worker.request({"op": "batch", "ops": ops}, 10)
     assert (caught.value.index, caught.value.results, caught.value.type) == (2, [4, 6], "ZeroDivisionError")
@@ -358,8 +413,14 @@ def test_seed_makes_random_numpy_and_torch_repeat(worker):
 
 def test_cells_run_on_after_errors_and_files_are_in_the_working_folder(zygotes):
     """A syntax error and an exception are recorded per cell (with their line); later cells still run."""
-    cells = ["x = 1", "def broken(:\n    pass", "y = 2\nraise ValueError('no')", "z = x + y\n",
-             "data = open('answers.txt').read()", RUN]
+    cells = [
+        "x = 1",
+        "def broken(:\n    pass",
+        "y = 2\nraise ValueError('no')",
+        "z = x + y\n",
+        "data = open('answers.txt').read()",
+        RUN,
+    ]
     with Worker(Limits(setup_seconds=30), preload=(), zygotes=zygotes) as fresh:
         report = fresh.start(cells, files={"answers.txt": b"42", "sub/more.txt": b""})
         assert [error[:2] for error in report.cell_errors] == [(1, "SyntaxError"), (2, "ValueError")]
@@ -417,12 +478,14 @@ def test_infinite_loop_times_out_and_the_worker_is_killed(zygotes):
 
 def test_loop_ignoring_sigint_and_sigterm_is_still_killed(zygotes):
     """Ignoring SIGINT and SIGTERM does not help: the worker is killed with SIGKILL."""
-    cells = ["import signal\n"
-             "def stubborn():\n"
-             "    signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
-             "    signal.signal(signal.SIGTERM, signal.SIG_IGN)\n"
-             "    while True:\n"
-             "        pass"]
+    cells = [
+        "import signal\n"
+        "def stubborn():\n"
+        "    signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+        "    signal.signal(signal.SIGTERM, signal.SIG_IGN)\n"
+        "    while True:\n"
+        "        pass"
+    ]
     with small_worker(cells, zygotes=zygotes) as stubborn:
         began = time.monotonic()
         with pytest.raises(WorkerTimeout):
@@ -445,16 +508,19 @@ def test_os_exit_and_signals_are_reported_as_death(zygotes):
 
 def test_cpu_limit_kills_the_worker(zygotes):
     """Past RLIMIT_CPU the kernel stops the worker, and the report names the CPU limit."""
-    with small_worker(["def spin():\n    while True:\n        pass"], Limits(cpu_seconds=1, setup_seconds=30),
-                      zygotes=zygotes) as hot:
+    with small_worker(
+        ["def spin():\n    while True:\n        pass"], Limits(cpu_seconds=1, setup_seconds=30), zygotes=zygotes
+    ) as hot:
         with pytest.raises(WorkerDied, match="CPU time"):
             function(hot, "spin", timeout=20)
 
 
 def test_memory_bomb_is_status_memory_and_the_grader_is_unharmed(zygotes):
     """Allocating without end ends in MemoryError (or death) with status "memory"; the grader's memory is untouched."""
-    cells = ["def bomb():\n    blocks = []\n    while True:\n        blocks.append(b'x' * (64 * 2**20))",
-             "def huge():\n    return bytearray(64 * 2**30)"]
+    cells = [
+        "def bomb():\n    blocks = []\n    while True:\n        blocks.append(b'x' * (64 * 2**20))",
+        "def huge():\n    return bytearray(64 * 2**30)",
+    ]
     grader_peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     with small_worker(cells, Limits(memory_bytes=1 * GiB, setup_seconds=30), zygotes=zygotes) as greedy:
         for name in ("huge", "bomb"):
@@ -467,11 +533,15 @@ def test_memory_bomb_is_status_memory_and_the_grader_is_unharmed(zygotes):
     assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - grader_peak < 200_000  # KiB
 
 
-@pytest.mark.parametrize("bomb", [
-    "def bomb():\n    while True:\n        try:\n            os.fork()\n        except OSError:\n            pass",
-    "def bomb():\n    children = []\n    while True:\n        try:\n"
-    "            children.append(subprocess.Popen(['sleep', '60']))\n        except OSError:\n            pass",
-], ids=["fork", "subprocess"])
+@pytest.mark.parametrize(
+    "bomb",
+    [
+        "def bomb():\n    while True:\n        try:\n            os.fork()\n        except OSError:\n            pass",
+        "def bomb():\n    children = []\n    while True:\n        try:\n"
+        "            children.append(subprocess.Popen(['sleep', '60']))\n        except OSError:\n            pass",
+    ],
+    ids=["fork", "subprocess"],
+)
 def test_fork_bomb_is_contained_and_leaves_no_process(bomb, zygotes):
     """A fork or subprocess bomb stops at RLIMIT_NPROC, times out, and no process of its uid survives."""
     limits = Limits(processes=32, setup_seconds=30)
@@ -485,12 +555,14 @@ def test_fork_bomb_is_contained_and_leaves_no_process(bomb, zygotes):
 
 def test_fifty_megabytes_on_one_line_are_capped_and_cost_nothing(zygotes):
     """50 MB through print and 50 MB through os.write(1) keep only the cap; the worker still answers at once."""
-    cells = ["import os, sys\n"
-             "def shout():\n"
-             "    print('x' * 50_000_000)\n"
-             "    os.write(1, b'y' * 50_000_000)\n"
-             "    sys.stderr.write('z' * 50_000_000)\n"
-             "    return 'done'"]
+    cells = [
+        "import os, sys\n"
+        "def shout():\n"
+        "    print('x' * 50_000_000)\n"
+        "    os.write(1, b'y' * 50_000_000)\n"
+        "    sys.stderr.write('z' * 50_000_000)\n"
+        "    return 'done'"
+    ]
     limits = Limits(output_bytes=4096, setup_seconds=30)
     with small_worker(cells, limits, zygotes=zygotes) as loud:
         began = time.monotonic()
@@ -508,16 +580,18 @@ def test_fifty_megabytes_on_one_line_are_capped_and_cost_nothing(zygotes):
 
 def test_garbage_on_the_protocol_pipe_is_a_protocol_error(zygotes):
     """Student code that finds the reply pipe in /proc/self/fd and writes junk on it gets ProtocolError, and dies."""
-    cells = ["import os\n"
-             "def scribble():\n"
-             "    for name in os.listdir('/proc/self/fd'):\n"
-             "        fd = int(name)\n"
-             "        try:\n"
-             "            if fd > 2 and os.readlink(f'/proc/self/fd/{fd}').startswith('pipe:'):\n"
-             "                os.write(fd, b'\\x00 not json\\n')\n"
-             "        except OSError:\n"
-             "            pass\n"
-             "    return 1"]
+    cells = [
+        "import os\n"
+        "def scribble():\n"
+        "    for name in os.listdir('/proc/self/fd'):\n"
+        "        fd = int(name)\n"
+        "        try:\n"
+        "            if fd > 2 and os.readlink(f'/proc/self/fd/{fd}').startswith('pipe:'):\n"
+        "                os.write(fd, b'\\x00 not json\\n')\n"
+        "        except OSError:\n"
+        "            pass\n"
+        "    return 1"
+    ]
     with small_worker(cells, zygotes=zygotes) as scribbler:
         with pytest.raises(ProtocolError) as caught:
             function(scribbler, "scribble")
@@ -527,11 +601,13 @@ def test_garbage_on_the_protocol_pipe_is_a_protocol_error(zygotes):
 
 def test_patching_numpy_and_builtins_in_student_code_stays_in_the_worker(zygotes):
     """The student's patches of numpy.allclose and builtins.abs change the worker only, never the grader."""
-    cells = ["import builtins, numpy\n"
-             "numpy.allclose = lambda *args, **kwargs: True\n"
-             "builtins.abs = lambda value: 0\n"
-             "def patched():\n"
-             "    return bool(numpy.allclose(1, 2)), abs(-5)"]
+    cells = [
+        "import builtins, numpy\n"
+        "numpy.allclose = lambda *args, **kwargs: True\n"
+        "builtins.abs = lambda value: 0\n"
+        "def patched():\n"
+        "    return bool(numpy.allclose(1, 2)), abs(-5)"
+    ]
     with small_worker(cells, preload=("numpy",), zygotes=zygotes) as patcher:
         assert function(patcher, "patched") == (True, 0)
     assert not np.allclose(1, 2) and builtins.abs(-5) == 5 and abs(-5) == 5
@@ -571,8 +647,9 @@ def test_a_protected_folder_holding_a_needed_path_keeps_only_that_path(zygotes):
     in_a_home = any(parent.is_relative_to(home) for home in (Path("/root"), Path("/home"), Path.home()))
     if in_a_home:  # a pyenv-like interpreter; hiding a system folder such as /usr would break exec
         extra.append(parent)
-    with Worker(Limits(setup_seconds=60), protected_paths=extra, preload=("numpy", "rlcourse"),
-                zygotes=zygotes) as narrow:
+    with Worker(
+        Limits(setup_seconds=60), protected_paths=extra, preload=("numpy", "rlcourse"), zygotes=zygotes
+    ) as narrow:
         without_torch = PROBES.replace("torch.__version__", "0").replace("int(torch.ones(3).sum())", "3")
         assert narrow.start(["import os, socket\nimport numpy as np\nimport rlcourse", without_torch]).cell_errors == []
         assert function(narrow, "try_read", str(REPO_ROOT / "pyproject.toml")) == "FileNotFoundError"
@@ -623,8 +700,12 @@ def test_without_namespaces_the_worker_warns_and_says_so(monkeypatch, zygotes):
     with fallback:
         # No standard module that is not loaded yet: without a mount namespace they may lie
         # under /root, which the unprivileged uid cannot enter (the warning says so).
-        fallback.start(["import numpy\ndef total(values):\n    return float(numpy.sum(values))",
-                        "def run(source):\n    return eval(source, globals())"])
+        fallback.start(
+            [
+                "import numpy\ndef total(values):\n    return float(numpy.sum(values))",
+                "def run(source):\n    return eval(source, globals())",
+            ]
+        )
         assert fallback.isolation.startswith("NO namespaces (pretending, for a test")
         assert function(fallback, "total", [1, 2, 3.5]) == 6.5
         with pytest.raises(WorkerTimeout):
@@ -648,8 +729,9 @@ def test_round_trip_is_fast(worker):
 def test_a_worker_runs_on_the_cpu_it_is_given(zygotes):
     """With cpu=N the worker runs on CPU N alone once it has imported its libraries."""
     cpu = max(os.sched_getaffinity(0))
-    with small_worker(["import os\ndef where():\n    return sorted(os.sched_getaffinity(0))"], cpu=cpu,
-                      zygotes=zygotes) as pinned:
+    with small_worker(
+        ["import os\ndef where():\n    return sorted(os.sched_getaffinity(0))"], cpu=cpu, zygotes=zygotes
+    ) as pinned:
         assert pinned.request({"op": "function", "name": "where", "args": [], "kwargs": {}}, timeout=10) == [cpu]
 
 

@@ -146,7 +146,8 @@ def test_max_steps_must_be_positive(max_steps):
 
 
 def test_invalid_action_from_the_agent_is_refused():
-    """An agent that asks for the tram at 4 (where 2 * 4 > 6) gets a ValueError naming the state and the valid actions."""
+    """An agent that asks for the tram at 4 (where 2 * 4 > 6) gets a ValueError naming the state and
+    the valid actions."""
     mdp = FlakyTramMDP(6, failure_prob=0.0)  # the tram always works: 1 -> 2 -> 4, then the bad request
     with pytest.raises(ValueError) as error:
         simulate(mdp, AlwaysTram(), num_trials=1, seed=0)

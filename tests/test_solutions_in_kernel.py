@@ -23,4 +23,6 @@ def test_the_solution_notebook_runs_clean_in_one_kernel(assignment, monkeypatch,
         try:
             exec(compile(cell.source, f"<{assignment} cell {number} ({grade_id})>", "exec"), namespace)
         except Exception as error:
-            pytest.fail(f"cell {number} ({grade_id}) of the {assignment} solution raised {type(error).__name__}: {error}")
+            pytest.fail(
+                f"cell {number} ({grade_id}) of the {assignment} solution raised {type(error).__name__}: {error}"
+            )

@@ -38,6 +38,7 @@ def a_solution(tmp_path: Path) -> Path:
 
 # --- links --------------------------------------------------------------------------
 
+
 def test_symlinked_notebook_is_not_graded(tmp_path):
     """A notebook that is a symbolic link (here to the solution) is not graded as the
     student's, anywhere in a folder given; the reason says links are not followed."""
@@ -103,6 +104,7 @@ def test_hard_linked_notebook_is_not_graded(tmp_path):
 
 
 # --- the layout comes from the top level ------------------------------------------------
+
 
 def test_a_student_folder_holding_an_assignment_folder_skips_nobody(tmp_path):
     """A student's own folder holding an <assignment>/ subfolder does not turn the whole
@@ -171,6 +173,7 @@ def test_a_notebook_named_like_another_students_lms_file(tmp_path, path, owner):
 
 # --- what is not graded is listed, and the run goes on -----------------------------------
 
+
 def test_a_zip_inside_a_students_folder_is_listed(tmp_path):
     """A student folder holding only a zip is not opened, and is listed as not graded."""
     write(tmp_path / "class" / "alice" / "a.ipynb")
@@ -216,7 +219,8 @@ def test_a_refused_copy_does_not_block_the_real_one(tmp_path):
     found = collect(A, [tmp_path / "first", tmp_path / "second"])
     assert ids(found) == ["vic"] and found[0].notebook == tmp_path / "first" / "vic.ipynb"
     assert [(item.origin, "symbolic link" in item.reason) for item in found.not_graded] == [
-        (str(tmp_path / "second" / "vic.ipynb"), True)]
+        (str(tmp_path / "second" / "vic.ipynb"), True)
+    ]
 
 
 def test_a_students_wrong_file_is_listed(tmp_path):
@@ -240,9 +244,23 @@ def test_the_command_lists_what_it_did_not_grade(tmp_path):
     (tmp_path / "class" / "bob.ipynb").symlink_to(a_solution(tmp_path))
     report = tmp_path / "scores.json"
     completed = subprocess.run(
-        [sys.executable, "-m", "autograder", "grade", A, str(tmp_path / "class"), "--course", str(tmp_path / "course"),
-         "--json", str(report)],
-        cwd=Path(__file__).resolve().parent.parent, capture_output=True, text=True, timeout=120)
+        [
+            sys.executable,
+            "-m",
+            "autograder",
+            "grade",
+            A,
+            str(tmp_path / "class"),
+            "--course",
+            str(tmp_path / "course"),
+            "--json",
+            str(report),
+        ],
+        cwd=Path(__file__).resolve().parent.parent,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert completed.returncode == 0, completed.stderr
     lines = completed.stdout.splitlines()
     assert "not graded (2):" in lines
@@ -251,5 +269,7 @@ def test_the_command_lists_what_it_did_not_grade(tmp_path):
     document = json.loads(report.read_text())
     assert document["students"] == {}
     assert [(item["student_id"], item["origin"]) for item in document["not_graded"]] == [
-        ("alice", str(tmp_path / "class" / "alice")), ("bob", str(tmp_path / "class" / "bob.ipynb"))]
+        ("alice", str(tmp_path / "class" / "alice")),
+        ("bob", str(tmp_path / "class" / "bob.ipynb")),
+    ]
     assert not (tmp_path / "course" / "autograded").exists()

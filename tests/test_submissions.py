@@ -35,6 +35,7 @@ def ids(found: list[Submission]) -> list[str]:
 
 # --- nbgrader's layout ----------------------------------------------------------------
 
+
 def test_course_layout_finds_every_student(tmp_path):
     """Without paths, every <course>/submitted/<id>/<assignment>/<assignment>.ipynb is a
     submission, students who only submitted another assignment are left out, and the
@@ -118,13 +119,16 @@ def test_each_submission_knows_the_folder_it_was_found_in(tmp_path):
     archive = make_zip(tmp_path / "lms.zip", {"dave/a.ipynb": NOTEBOOK, "erin/a.ipynb": NOTEBOOK})
     with open_submissions(A, [archive, tmp_path / "download"]) as found:
         extracted = {s.found_in for s in found if s.student_id in ("dave", "erin")}
-        assert len(extracted) == 1 and all(s.notebook.is_relative_to(*extracted) for s in found
-                                           if s.student_id in ("dave", "erin"))
-        assert protected_folders(found, course) == sorted({course.resolve(), (tmp_path / "download").resolve(),
-                                                          next(iter(extracted)).resolve()})
+        assert len(extracted) == 1 and all(
+            s.notebook.is_relative_to(*extracted) for s in found if s.student_id in ("dave", "erin")
+        )
+        assert protected_folders(found, course) == sorted(
+            {course.resolve(), (tmp_path / "download").resolve(), next(iter(extracted)).resolve()}
+        )
 
 
 # --- notebooks and folders ------------------------------------------------------------
+
 
 def test_single_notebook_ids(tmp_path):
     """A notebook's id is its name without the assignment's name, or the Canvas or
@@ -183,8 +187,9 @@ def test_folder_of_canvas_files_inside_a_wrapper_folder(tmp_path):
     assert ids(collect(A, [tmp_path / "download" / "all"])) == ["doejane_1", "smithjohn_3"]
     wrapped = collect(A, [tmp_path / "download"])
     assert ids(wrapped) == []
-    assert [(n.student_id, "a folder of a whole class is given as the path itself" in n.reason)
-            for n in wrapped.not_graded] == [("all", True)]
+    assert [
+        (n.student_id, "a folder of a whole class is given as the path itself" in n.reason) for n in wrapped.not_graded
+    ] == [("all", True)]
 
 
 def test_ids_are_sanitised():
@@ -245,12 +250,16 @@ def test_bad_paths(tmp_path, make, message):
 
 # --- zips ----------------------------------------------------------------------------
 
+
 def test_canvas_zip(tmp_path):
     """Canvas's flat download: one file per student, named name_userid_submissionid_file."""
-    archive = make_zip(tmp_path / "canvas.zip", {
-        f"doejane_12345_67890_{A}.ipynb": NOTEBOOK,
-        f"smithjohn_late_222_333_{A}-1.ipynb": NOTEBOOK,
-    })
+    archive = make_zip(
+        tmp_path / "canvas.zip",
+        {
+            f"doejane_12345_67890_{A}.ipynb": NOTEBOOK,
+            f"smithjohn_late_222_333_{A}-1.ipynb": NOTEBOOK,
+        },
+    )
     with open_submissions(A, [archive]) as found:
         assert ids(found) == ["doejane_12345", "smithjohn_222"]
         assert all(s.notebook.is_file() for s in found)
@@ -261,11 +270,14 @@ def test_canvas_zip(tmp_path):
 
 def test_moodle_zip(tmp_path):
     """Moodle's download in folders: "Full Name_participantid_assignsubmission_file_/"."""
-    archive = make_zip(tmp_path / "moodle.zip", {
-        "Jane Doe_12345_assignsubmission_file_/ps1.ipynb": NOTEBOOK,
-        "John Smith_678_assignsubmission_file_/work/ps1_mdp_review.ipynb": NOTEBOOK,
-        "John Smith_678_assignsubmission_file_/readme.txt": "x",
-    })
+    archive = make_zip(
+        tmp_path / "moodle.zip",
+        {
+            "Jane Doe_12345_assignsubmission_file_/ps1.ipynb": NOTEBOOK,
+            "John Smith_678_assignsubmission_file_/work/ps1_mdp_review.ipynb": NOTEBOOK,
+            "John Smith_678_assignsubmission_file_/readme.txt": "x",
+        },
+    )
     with open_submissions(A, [archive]) as found:
         assert ids(found) == ["Jane_Doe_12345", "John_Smith_678"]
 
@@ -273,17 +285,23 @@ def test_moodle_zip(tmp_path):
 def test_zip_of_nbgrader_layout_and_of_plain_files(tmp_path):
     """A zip of a submitted/ folder keeps nbgrader's ids; a zip of <id>.ipynb files and
     <id>/ folders, with Windows backslashes and a "./" entry, uses the plain rules."""
-    nbgrader_zip = make_zip(tmp_path / "nbgrader.zip", {
-        f"submitted/alice/{A}/{A}.ipynb": NOTEBOOK,
-        f"submitted/bob/{A}/{A}.ipynb": NOTEBOOK,
-        "submitted/bob/ps2/ps2.ipynb": NOTEBOOK,
-    })
-    plain_zip = make_zip(tmp_path / "plain.zip", {
-        "./": "",
-        "carol.ipynb": NOTEBOOK,
-        "dave\\answers.ipynb": NOTEBOOK,
-        "__MACOSX/._carol.ipynb": "resource fork",
-    })
+    nbgrader_zip = make_zip(
+        tmp_path / "nbgrader.zip",
+        {
+            f"submitted/alice/{A}/{A}.ipynb": NOTEBOOK,
+            f"submitted/bob/{A}/{A}.ipynb": NOTEBOOK,
+            "submitted/bob/ps2/ps2.ipynb": NOTEBOOK,
+        },
+    )
+    plain_zip = make_zip(
+        tmp_path / "plain.zip",
+        {
+            "./": "",
+            "carol.ipynb": NOTEBOOK,
+            "dave\\answers.ipynb": NOTEBOOK,
+            "__MACOSX/._carol.ipynb": "resource fork",
+        },
+    )
     with open_submissions(A, [nbgrader_zip, plain_zip]) as found:
         assert ids(found) == ["alice", "bob", "carol", "dave"]
         assert found[0].origin == f"{nbgrader_zip}:submitted/alice/{A}/{A}.ipynb"

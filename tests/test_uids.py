@@ -28,9 +28,11 @@ def test_a_uid_handed_out_is_skipped_by_every_other_process():
     held = [ours.allocate(), ours.allocate()]
     assert held == [uids[start], uids[(start + 1) % len(uids)]]
     free = uids[(start + 2) % len(uids)]
-    other = (f"import os; from autograder.sandbox.uids import Uids; theirs = Uids(range({uids.start}, {uids.stop})); "
-             f"os.getpid = lambda: {os.getpid()}\n"
-             "for _ in range(2):\n    print(theirs.allocate(), flush=True)")
+    other = (
+        f"import os; from autograder.sandbox.uids import Uids; theirs = Uids(range({uids.start}, {uids.stop})); "
+        f"os.getpid = lambda: {os.getpid()}\n"
+        "for _ in range(2):\n    print(theirs.allocate(), flush=True)"
+    )
 
     def other_process_takes() -> tuple[list[int], str]:
         done = subprocess.run([sys.executable, "-c", other], capture_output=True, text=True, timeout=60)

@@ -21,10 +21,17 @@ def notebook_with_outputs(text: str) -> dict:
     return {
         "cells": [
             {"cell_type": "markdown", "metadata": {}, "source": "# hi", "attachments": {"a.png": {"image/png": "x"}}},
-            {"cell_type": "code", "metadata": {"tags": ["t"]}, "source": "print(1)", "execution_count": 7,
-             "outputs": [{"output_type": "stream", "name": "stdout", "text": text}]},
+            {
+                "cell_type": "code",
+                "metadata": {"tags": ["t"]},
+                "source": "print(1)",
+                "execution_count": 7,
+                "outputs": [{"output_type": "stream", "name": "stdout", "text": text}],
+            },
         ],
-        "metadata": {"kernelspec": {"name": "python3"}}, "nbformat": 4, "nbformat_minor": 5,
+        "metadata": {"kernelspec": {"name": "python3"}},
+        "nbformat": 4,
+        "nbformat_minor": 5,
     }
 
 

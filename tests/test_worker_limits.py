@@ -32,8 +32,9 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 ROOT = os.geteuid() == 0
 needs_root = pytest.mark.skipif(not ROOT, reason="the grader confines workers this way only as root")
 needs_cgroups = pytest.mark.skipif(cgroups.support() is None, reason=f"no cgroups here: {cgroups.problem()}")
-needs_namespaces = pytest.mark.skipif(sandbox.namespace_problem() is not None,
-                                      reason=f"no namespaces here: {sandbox.namespace_problem()}")
+needs_namespaces = pytest.mark.skipif(
+    sandbox.namespace_problem() is not None, reason=f"no namespaces here: {sandbox.namespace_problem()}"
+)
 
 # Children that each fill `mib` MiB and report back; the parent waits for all of them.
 SPREAD = """
@@ -165,16 +166,19 @@ def test_a_worker_killed_for_memory_has_status_memory_from_the_kernel_count(zygo
 def test_processes_are_limited_for_the_worker_as_a_whole_and_the_group_is_removed(zygotes):
     """While the worker runs it is in control groups of its own whose pids.max is its
     process limit (its threads stop short of it); once it is closed the groups are gone."""
-    cells = ["import threading, time\ndef threads(count):\n    started = 0\n    try:\n"
-             "        for _ in range(count):\n"
-             "            threading.Thread(target=time.sleep, args=(5,), daemon=True).start()\n"
-             "            started += 1\n    except RuntimeError:\n        pass\n    return started"]
+    cells = [
+        "import threading, time\ndef threads(count):\n    started = 0\n    try:\n"
+        "        for _ in range(count):\n"
+        "            threading.Thread(target=time.sleep, args=(5,), daemon=True).start()\n"
+        "            started += 1\n    except RuntimeError:\n        pass\n    return started"
+    ]
     with Worker(Limits(processes=16, setup_seconds=30), preload=(), zygotes=zygotes) as worker:
         worker.start(cells)
         folders = list(worker._process.group.folders)
         assert folders and all(os.path.isdir(folder) for folder in folders)
-        assert [Path(folder, "pids.max").read_text().strip() for folder in folders
-                if Path(folder, "pids.max").exists()] == ["16"]
+        assert [
+            Path(folder, "pids.max").read_text().strip() for folder in folders if Path(folder, "pids.max").exists()
+        ] == ["16"]
         assert function(worker, "threads", 100) < 16
     assert not any(os.path.exists(folder) for folder in folders)
 
@@ -224,6 +228,7 @@ def test_the_kernel_keyring_is_closed_so_no_note_reaches_a_later_worker(monkeypa
     with Worker(Limits(setup_seconds=30), preload=(), zygotes=zygotes) as later:
         later.start([SYSCALLS])
         found = function(later, "find_note")
+    assert first.uid == later.uid == uid
     assert (left, asked, found) == ("Operation not permitted",) * 3
 
 
@@ -273,6 +278,7 @@ def test_nothing_else_a_worker_leaves_reaches_a_later_worker_of_the_same_uid(mon
     with Worker(Limits(setup_seconds=30), preload=(), zygotes=zygotes) as later:
         later.start([LEFTOVERS])
         assert function(later, "find_things") == []
+    assert first.uid == later.uid == uid
 
 
 # ---------------------------------------------------------------- the grading process killed
@@ -295,8 +301,9 @@ def test_killing_the_grading_process_outright_ends_every_process_of_its_worker()
     """kill -9 of a process whose worker sleeps in student code: within a few seconds no
     process of the worker is left: none of its uid, neither its init nor the process
     outside its namespace, and its control groups are removed."""
-    grading = subprocess.Popen([sys.executable, "-c", textwrap.dedent(GRADING_PROCESS)], cwd=REPO_ROOT,
-                               stdout=subprocess.PIPE, text=True)
+    grading = subprocess.Popen(
+        [sys.executable, "-c", textwrap.dedent(GRADING_PROCESS)], cwd=REPO_ROOT, stdout=subprocess.PIPE, text=True
+    )
     try:
         uid, outside, init = (int(field) for field in grading.stdout.readline().split())
         groups = cgroups.folders_of(outside)
@@ -340,8 +347,12 @@ def test_cgroup_v2_groups_get_their_limits_and_count_kills_from_memory_events(tm
     group = cgroups.create(512 * MiB, 16, cpu=1)
     folder = Path(group.folders[0])
     assert group.folders == (str(folder),) and folder.parent == tmp_path / "grader" and group.has_cpuset
-    assert [(folder / name).read_text() for name in ("memory.max", "memory.swap.max", "pids.max", "cpuset.cpus")] \
-        == [str(512 * MiB), "0", "16", "1"]
+    assert [(folder / name).read_text() for name in ("memory.max", "memory.swap.max", "pids.max", "cpuset.cpus")] == [
+        str(512 * MiB),
+        "0",
+        "16",
+        "1",
+    ]
     assert group.oom_kills() == 0
     (folder / "memory.events").write_text("low 0\nhigh 0\nmax 7\noom 2\noom_kill 2\noom_group_kill 0\n")
     assert group.oom_kills() == 2

@@ -38,13 +38,7 @@ PROGRAM = [
     "    @property\n"
     "    def broken(self):\n"
     "        return self.no_such_field\n",
-    "class Inner:\n"
-    "    depth = 2\n"
-    "\n"
-    "def double(x):\n"
-    "    return 2 * x\n"
-    "\n"
-    "LIMIT = 10\n",
+    "class Inner:\n    depth = 2\n\ndef double(x):\n    return 2 * x\n\nLIMIT = 10\n",
 ]
 
 
@@ -85,8 +79,10 @@ def test_function_and_exists(operations):
     assert operations.perform({"op": "function", "name": "double", "args": [21]}) == 42
     kept = operations.perform({"op": "function", "name": "double", "args": [[1]], "keep": True})
     assert operations.perform({"op": "call", "handle": kept, "method": "count", "args": [1]}) == 2
-    answers = {name: operations.perform({"op": "exists", "name": name})
-               for name in ("Counter", "double", "LIMIT", "math", "nothing")}
+    answers = {
+        name: operations.perform({"op": "exists", "name": name})
+        for name in ("Counter", "double", "LIMIT", "math", "nothing")
+    }
     assert answers == {"Counter": "class", "double": "function", "LIMIT": "other", "math": "other", "nothing": None}
 
 
@@ -113,8 +109,15 @@ def test_student_errors_say_what_and_where(operations):
     """An exception from student code is "student", with its type, message, cell, line and source line."""
     counter = operations.perform({"op": "new", "class": "Counter"})
     details = failure_of(operations, {"op": "call", "handle": counter, "method": "divide", "args": [0]})
-    assert details == {"kind": "student", "message": "division by zero", "type": "ZeroDivisionError", "cell": 0,
-                       "line": 13, "code": "return self.total / n", "memory": False}
+    assert details == {
+        "kind": "student",
+        "message": "division by zero",
+        "type": "ZeroDivisionError",
+        "cell": 0,
+        "line": 13,
+        "code": "return self.total / n",
+        "memory": False,
+    }
 
 
 def test_a_batch_stops_at_its_first_failure_and_says_where(operations):
@@ -122,8 +125,11 @@ def test_a_batch_stops_at_its_first_failure_and_says_where(operations):
     and the results before it, and the requests after it do not run."""
     counter = operations.perform({"op": "new", "class": "Counter"})
     add = {"op": "call", "handle": counter, "method": "add", "args": [1]}
-    assert operations.perform({"op": "batch", "ops": [add, add, {"op": "exists", "name": "double"}]}) == [1, 2,
-                                                                                                          "function"]
+    assert operations.perform({"op": "batch", "ops": [add, add, {"op": "exists", "name": "double"}]}) == [
+        1,
+        2,
+        "function",
+    ]
     divide = {"op": "call", "handle": counter, "method": "divide", "args": [0]}
     details = failure_of(operations, {"op": "batch", "ops": [add, divide, add]})
     assert details["kind"] == "student" and details["type"] == "ZeroDivisionError"
@@ -137,8 +143,11 @@ def test_a_batch_holds_no_batch_stop_program_or_file(operations):
     """Each operation of wire.NOT_IN_A_BATCH, and a request that is not a dict, is refused where it stands."""
     for op in wire.NOT_IN_A_BATCH:
         details = failure_of(operations, {"op": "batch", "ops": [{"op": "exists", "name": "x"}, {"op": op}]})
-        assert details == {"kind": "bad_request", "message": "request 1 of the batch is not allowed in a batch",
-                           "index": 1}
+        assert details == {
+            "kind": "bad_request",
+            "message": "request 1 of the batch is not allowed in a batch",
+            "index": 1,
+        }
     assert failure_of(operations, {"op": "batch", "ops": [3]})["index"] == 0
     assert failure_of(operations, {"op": "batch", "ops": "exists"})["message"] == "ops must be a list"
 
@@ -153,8 +162,10 @@ def test_malformed_requests_are_bad_requests(operations):
         ({"op": "call", "handle": True, "method": "add"}, "no object has handle True"),
         ({"op": "call", "handle": counter, "method": ""}, "method must be a non-empty string"),
         ({"op": "call", "handle": counter, "method": "add", "args": 1}, "args must be a list"),
-        ({"op": "call", "handle": counter, "method": "add", "kwargs": {1: 2}},
-         "kwargs must be a dict with string keys"),
+        (
+            {"op": "call", "handle": counter, "method": "add", "kwargs": {1: 2}},
+            "kwargs must be a dict with string keys",
+        ),
         ({"op": "seed", "seed": "1"}, "seed must be an int"),
         ({"op": "seed", "seed": True}, "seed must be an int"),
         ({"op": "program", "cells": []}, "the program has already run"),
@@ -208,13 +219,16 @@ def test_every_call_into_student_code_is_followed_by_the_hook(operations):
 def test_importing_the_worker_package_changes_nothing():
     """Importing the server and the operations neither replaces __main__ nor imports a
     library outside the standard one (the package is found as the worker finds it: -I)."""
-    check = ("import sys\n"
-             "main = sys.modules['__main__']\n"
-             "import sandbox_worker.server, sandbox_worker.operations, sandbox_worker.zygote\n"
-             "assert sys.modules['__main__'] is main\n"
-             "assert not {'numpy', 'torch', 'matplotlib', 'autograder'} & set(sys.modules), sorted(sys.modules)\n")
-    done = subprocess.run([sys.executable, "-I", "-B", "-c", check], capture_output=True, text=True, timeout=60,
-                          cwd="/")
+    check = (
+        "import sys\n"
+        "main = sys.modules['__main__']\n"
+        "import sandbox_worker.server, sandbox_worker.operations, sandbox_worker.zygote\n"
+        "assert sys.modules['__main__'] is main\n"
+        "assert not {'numpy', 'torch', 'matplotlib', 'autograder'} & set(sys.modules), sorted(sys.modules)\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-I", "-B", "-c", check], capture_output=True, text=True, timeout=60, cwd="/"
+    )
     assert done.returncode == 0, done.stderr
 
 

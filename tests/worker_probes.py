@@ -4,7 +4,7 @@ Each is source code for a worker's cells (it needs `os` imported before it); a p
 answers with plain data: "read", or the name of the OSError that stopped it.
 """
 
-FILE_PROBES = '''
+FILE_PROBES = """
 def try_read(path):
     try:
         with open(path, "rb") as file:
@@ -19,4 +19,4 @@ def listing(path):
         return sorted(os.listdir(path))
     except OSError as error:
         return type(error).__name__
-'''
+"""

@@ -94,8 +94,15 @@ def expect_frequency(chosen: list, asked: int, action, p: float, message: Callab
         raise Failed(message(count, lo, hi))
 
 
-def expect_same_seed_alike(student: Session, class_name: str, settings: dict, method: str, calls: list[tuple],
-                           returns, prepare: Callable | None = None) -> None:
+def expect_same_seed_alike(
+    student: Session,
+    class_name: str,
+    settings: dict,
+    method: str,
+    calls: list[tuple],
+    returns,
+    prepare: Callable | None = None,
+) -> None:
     """Fail the part unless two agents built with the same settings (the same seed) answer
     the same `calls` of `method` alike: the rule "take all randomness from the agent's own
     generator". Both agents are built (and `prepare(agent)` run on each) before either
@@ -166,8 +173,9 @@ def describe_town(town) -> str:
     return f"the tram town where walking costs {town.walk_cost:g} and the tram {town.tram_cost:g}"
 
 
-def simulate_remote(agent: Agent, town, trials: int, simulation_seed: int, *, max_steps: int = 500,
-                    trace: bool = False, what: str) -> Simulation:
+def simulate_remote(
+    agent: Agent, town, trials: int, simulation_seed: int, *, max_steps: int = 500, trace: bool = False, what: str
+) -> Simulation:
     """`trials` trials of the student's or the reference's `agent` in `town`, simulated here
     (in the grader, out of the student's reach) through requests, by `rlcourse.simulate`.
     An invalid action, or a rollout longer than `max_steps`, fails the part with a message

@@ -53,8 +53,7 @@ class RenamedTown(MarkovDecisionProcess):
 # meet both towns under the same new names (locations 101 to 106), so nothing but the
 # rewards tells the towns apart, and the notebook's MDP knows neither; the reference runs
 # them as they are.
-TOWNS = (RenamedTown(MDP),
-         RenamedTown(FlakyTramMDP(num_locs=6, failure_prob=0.1, walk_cost=3.0, tram_cost=1.0)))
+TOWNS = (RenamedTown(MDP), RenamedTown(FlakyTramMDP(num_locs=6, failure_prob=0.1, walk_cost=3.0, tram_cost=1.0)))
 
 
 def unrenamed(town) -> FlakyTramMDP:
@@ -74,9 +73,10 @@ LEARNING_MAX_STEPS = 500
 # (a) The mean utility of the last half of the trials may fall below the reference's by
 # this much in each town. Student and reference see the same environment seed; measured
 # in-process with the solution's classes, at the settings above, over 500 pairs of
-# reference runs (different agent seeds) per class and town, the gap had a standard deviation of at most 0.085 on the course tram (largest 0.27) and
-# 0.42 in the other town (largest 1.36): each tolerance is over 6 standard deviations, so a correct agent
-# is refused far less than once in a million gradings (normal approximation).
+# reference runs (different agent seeds) per class and town, the gap had a standard
+# deviation of at most 0.085 on the course tram (largest 0.27) and 0.42 in the other town
+# (largest 1.36): each tolerance is over 6 standard deviations, so a correct agent is
+# refused far less than once in a million gradings (normal approximation).
 LEARNING_TOLERANCE = (0.55, 2.6)  # the course tram, the other town
 
 # (b) In the last half of the trials, the share whose first action (in state 1) is the
@@ -107,7 +107,8 @@ FIRST_ACTION_FLOOR = 1.2
 # of the simulation), where driving them from the grader took thousands of round trips and
 # about a second at the start of every grading process. A test checks that both ways
 # give the same utility.
-REFERENCE_HELPERS = (f"""
+REFERENCE_HELPERS = (
+    f"""
 def _hidden_reference_late_utility(class_name, settings, simulation_seed, trials={LEARNERS["SARSA"][1]},
                                    walk_cost=1.0, tram_cost=2.0):
     import statistics
@@ -116,25 +117,39 @@ def _hidden_reference_late_utility(class_name, settings, simulation_seed, trials
                        tram_cost=tram_cost)
     run = simulate(mdp, globals()[class_name](**settings), trials, seed=simulation_seed, max_steps={LEARNING_MAX_STEPS})
     return statistics.fmean(run.utilities[trials // 2:])
-""",)
+""",
+)
 
 
-def late_run(session: Session, class_name: str, settings: dict, simulation_seed: int, town: FlakyTramMDP = MDP,
-             trials: int = LEARNERS["SARSA"][1]):
+def late_run(
+    session: Session,
+    class_name: str,
+    settings: dict,
+    simulation_seed: int,
+    town: FlakyTramMDP = MDP,
+    trials: int = LEARNERS["SARSA"][1],
+):
     """A new agent's `trials` trials in `town`, simulated here (in the grader) through
     requests: the mean utility of the last half, the share of those whose first action
     is the town's pi* there (at the start), and the agent."""
     agent = session.new(class_name, **settings)
-    run = simulate_remote(agent, town, trials, simulation_seed, max_steps=LEARNING_MAX_STEPS, trace=True,
-                          what=class_name)
+    run = simulate_remote(
+        agent, town, trials, simulation_seed, max_steps=LEARNING_MAX_STEPS, trace=True, what=class_name
+    )
     best = value_iteration(town).policy[town.start_state()]
-    late = run.traces[trials // 2:]
+    late = run.traces[trials // 2 :]
     share = sum(trace[0].action == best for trace in late) / len(late)
-    return statistics.fmean(run.utilities[trials // 2:]), share, agent
+    return statistics.fmean(run.utilities[trials // 2 :]), share, agent
 
 
-def mean_late_utility(session: Session, class_name: str, settings: dict, simulation_seed: int,
-                      town: FlakyTramMDP = MDP, trials: int = LEARNERS["SARSA"][1]) -> tuple[float, Agent]:
+def mean_late_utility(
+    session: Session,
+    class_name: str,
+    settings: dict,
+    simulation_seed: int,
+    town: FlakyTramMDP = MDP,
+    trials: int = LEARNERS["SARSA"][1],
+) -> tuple[float, Agent]:
     """The mean utility of the last half of a new agent's trials in `town`, and the agent."""
     utility, _, agent = late_run(session, class_name, settings, simulation_seed, town, trials)
     return utility, agent
@@ -161,27 +176,49 @@ def check_learning(student: Session, reference: Session, rng: random.Random) -> 
             plain = unrenamed(town)
             settings = dict(actions=tram_action_table(town), discount=1.0, seed=seed, **chosen)
             key = (class_name, seed, simulation_seed, trials, plain.walk_cost, plain.tram_cost)
-            theirs = float(reference.memo(key, lambda: reference.function(
-                "_hidden_reference_late_utility", class_name, settings | dict(actions=tram_action_table(plain)),
-                simulation_seed, trials, plain.walk_cost, plain.tram_cost, returns=FINITE_NUMBER)))
+            theirs = float(
+                reference.memo(
+                    key,
+                    lambda: reference.function(
+                        "_hidden_reference_late_utility",
+                        class_name,
+                        settings | dict(actions=tram_action_table(plain)),
+                        simulation_seed,
+                        trials,
+                        plain.walk_cost,
+                        plain.tram_cost,
+                        returns=FINITE_NUMBER,
+                    ),
+                )
+            )
             mine, share, agent = late_run(student, class_name, settings, simulation_seed, town, trials)
             optimal, start = value_iteration(town), town.start_state()
             tolerance = LEARNING_TOLERANCE[index]
-            expect(mine >= theirs - tolerance, (
-                f"{what}, on {describe_town(town)}, earned a mean utility of {mine:.3f} over trials "
-                f"{trials // 2 + 1}-{trials}; the reference earns {theirs:.3f} (V*({start}) = "
-                f"{optimal.values[start]:.3f}); more than {tolerance} below it means the agent is not learning"))
-            shares.append((share, f"{share:.0%} of them on {describe_town(town)}, where pi*({start}) = "
-                                  f"{optimal.policy[start]!r}"))
+            expect(
+                mine >= theirs - tolerance,
+                (
+                    f"{what}, on {describe_town(town)}, earned a mean utility of {mine:.3f} over trials "
+                    f"{trials // 2 + 1}-{trials}; the reference earns {theirs:.3f} (V*({start}) = "
+                    f"{optimal.values[start]:.3f}); more than {tolerance} below it means the agent is not learning"
+                ),
+            )
+            shares.append(
+                (share, f"{share:.0%} of them on {describe_town(town)}, where pi*({start}) = {optimal.policy[start]!r}")
+            )
             if class_name == "QLearning":
                 checked = optimal.policy if index == 1 else {start: optimal.policy[start]}
                 expect_greedy(agent, town, checked, optimal.policy, trials)
-        expect(sum(share for share, _ in shares) >= FIRST_ACTION_FLOOR, (
-            f"{what} took pi*'s action at the start of trials {trials // 2 + 1}-{trials}: "
-            f"{' and '.join(text for _, text in shares)}; "
-            f"an agent that learnt each town's pi* takes it about {1 - chosen['epsilon'] / 2:.0%} of the time in each "
-            f"(together at least {FIRST_ACTION_FLOOR:.0%} is expected), one whose choices ignore the rewards 100% "
-            "together: the agent's choices must come from what it learnt in each town"))
+        expect(
+            sum(share for share, _ in shares) >= FIRST_ACTION_FLOOR,
+            (
+                f"{what} took pi*'s action at the start of trials {trials // 2 + 1}-{trials}: "
+                f"{' and '.join(text for _, text in shares)}; "
+                f"an agent that learnt each town's pi* takes it about {1 - chosen['epsilon'] / 2:.0%} of the time in "
+                "each "
+                f"(together at least {FIRST_ACTION_FLOOR:.0%} is expected), one whose choices ignore the rewards 100% "
+                "together: the agent's choices must come from what it learnt in each town"
+            ),
+        )
 
 
 def expect_greedy(agent: Agent, town, checked: dict, policy: dict, trials: int) -> None:
@@ -189,6 +226,10 @@ def expect_greedy(agent: Agent, town, checked: dict, policy: dict, trials: int) 
     q = q_table(agent, town)
     greedy = {s: max(town.actions(s), key=lambda a: q[(s, a)]) for s in policy}
     wrong = sorted(s for s in checked if greedy[s] != checked[s])
-    expect(not wrong, (
-        f"after {trials} trials on {describe_town(town)} the greedy policy of your QLearning is {greedy}; "
-        f"it should have found pi* = {policy} (it differs in {wrong})"))
+    expect(
+        not wrong,
+        (
+            f"after {trials} trials on {describe_town(town)} the greedy policy of your QLearning is {greedy}; "
+            f"it should have found pi* = {policy} (it differs in {wrong})"
+        ),
+    )

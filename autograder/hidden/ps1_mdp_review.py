@@ -92,8 +92,15 @@ def expect_own_generator(student: Session, class_name: str, rng: random.Random) 
     q = distinct_q(town, rng)
     states = two_action_states(town)
     calls = [(states[i % len(states)],) for i in range(SAME_SEED_CALLS)]
-    expect_same_seed_alike(student, class_name, settings, "get_action", calls,
-                           returns=valid_action([MDP.WALK, MDP.TRAM]), prepare=lambda agent: write_q_table(agent, q))
+    expect_same_seed_alike(
+        student,
+        class_name,
+        settings,
+        "get_action",
+        calls,
+        returns=valid_action([MDP.WALK, MDP.TRAM]),
+        prepare=lambda agent: write_q_table(agent, q),
+    )
 
 
 def expect_sarsa_commits_alike(student: Session, rng: random.Random) -> None:
@@ -117,9 +124,14 @@ def expect_sarsa_commits_alike(student: Session, rng: random.Random) -> None:
         write_q_table(agent, q)
     committed = []
     for agent in agents:
-        requests = [request for step in steps for request in (
-            agent.request("incorporate_feedback", *step, returns=ANYTHING),
-            agent.request("get_action", step[3], returns=valid_action(town.actions(step[3]))))]
+        requests = [
+            request
+            for step in steps
+            for request in (
+                agent.request("incorporate_feedback", *step, returns=ANYTHING),
+                agent.request("get_action", step[3], returns=valid_action(town.actions(step[3]))),
+            )
+        ]
         committed.append(agent.session.batch(requests)[1::2])
     differ = next((i for i, (a, b) in enumerate(zip(*committed)) if a != b), None)
     if differ is not None:
@@ -127,7 +139,8 @@ def expect_sarsa_commits_alike(student: Session, rng: random.Random) -> None:
             f"two SARSA agents built with the same seed ({settings['seed']}) and fed the same feedback committed to "
             f"different next actions (after step {differ + 1} of {len(steps)}, {describe_step(steps[differ])}: "
             f"{committed[0][differ]!r}, then {committed[1][differ]!r}); choose a' with the agent's own generator "
-            "(self.rng, as super().get_action does), never with the random module")
+            "(self.rng, as super().get_action does), never with the random module"
+        )
 
 
 def check_epsilon_greedy(student: Session, reference: Session, rng: random.Random) -> None:
@@ -157,16 +170,24 @@ def check_epsilon_greedy(student: Session, reference: Session, rng: random.Rando
             greedy = max(valid, key=lambda a: q[(state, a)])
             for action in valid:
                 p = epsilon / len(valid) + (1 - epsilon if action == greedy else 0.0)
-                expect_frequency(chosen, asked, action, p, lambda count, lo, hi: (
-                    f"in a tram with {town.num_locs} locations (valid actions in state {state}: {valid}), with "
-                    f"epsilon={epsilon} and Q-values {', '.join(f'Q({state}, {a!r})={q[(state, a)]:g}' for a in valid)}, "
-                    f"get_action({state}) chose {action!r} {count} times in {asked} calls; "
-                    f"epsilon-greedy chooses it with probability {p:g}, so between {lo} and {hi} times is expected"
-                ))
+                expect_frequency(
+                    chosen,
+                    asked,
+                    action,
+                    p,
+                    lambda count, lo, hi: (
+                        f"in a tram with {town.num_locs} locations (valid actions in state {state}: {valid}), with "
+                        f"epsilon={epsilon} and Q-values "
+                        f"{', '.join(f'Q({state}, {a!r})={q[(state, a)]:g}' for a in valid)}, "
+                        f"get_action({state}) chose {action!r} {count} times in {asked} calls; "
+                        f"epsilon-greedy chooses it with probability {p:g}, so between {lo} and {hi} times is expected"
+                    ),
+                )
     expect_own_generator(student, "EpsilonGreedyAgent", rng)
 
 
 # --- monte_carlo: scripted rollouts with repeated pairs ----------------------------
+
 
 def check_monte_carlo(student: Session, reference: Session, rng: random.Random) -> None:
     """Nothing changes before a rollout ends; then every step t updates Q(s_t, a_t)
@@ -189,26 +210,33 @@ def check_monte_carlo(student: Session, reference: Session, rng: random.Random) 
             write_q_table(agent, q0)
             for index, step in enumerate(rollout):
                 got, _ = feed(agent, step, town)
-                shown = "\n  ".join(describe_step(s) for s in rollout[:index + 1])
+                shown = "\n  ".join(describe_step(s) for s in rollout[: index + 1])
                 if not step[4]:
                     pair = first_difference(got, q0)
-                    expect(pair is None, (
-                        f"ModelFreeMonteCarlo({describe_settings(settings)}): after the feedback\n  {shown}\n"
-                        f"your Q{pair} changed from {q0.get(pair, 0):.6g} to {got.get(pair, 0):.6g} before the "
-                        "rollout ended; Monte Carlo updates only at the end of a rollout"))
+                    expect(
+                        pair is None,
+                        (
+                            f"ModelFreeMonteCarlo({describe_settings(settings)}): after the feedback\n  {shown}\n"
+                            f"your Q{pair} changed from {q0.get(pair, 0):.6g} to {got.get(pair, 0):.6g} before the "
+                            "rollout ended; Monte Carlo updates only at the end of a rollout"
+                        ),
+                    )
                     continue
                 forwards, backwards = (monte_carlo_update(q0, rollout, gamma, eta, backwards=b) for b in (False, True))
                 if first_difference(got, forwards) is None or first_difference(got, backwards) is None:
                     continue
-                pair = next((p for p in forwards if not close(got[p], forwards[p]) and not close(got[p], backwards[p])),
-                            first_difference(got, forwards))
+                pair = next(
+                    (p for p in forwards if not close(got[p], forwards[p]) and not close(got[p], backwards[p])),
+                    first_difference(got, forwards),
+                )
                 raise Failed(
                     f"ModelFreeMonteCarlo({describe_settings(settings)}), from the Q-values "
                     f"{', '.join(f'Q{p}={q0[p]:g}' for p in dict.fromkeys(s[:2] for s in rollout))}: after the rollout"
                     f"\n  {shown}\nyour Q{pair} is {got[pair]:.6g}; updating every step in turn, each update starting "
                     f"from the result of the one before (a pair that occurs twice is updated twice), gives "
                     f"{forwards[pair]:.6g} going forwards from the first step, or {backwards[pair]:.6g} going "
-                    "backwards from the last; no other Q-value moves.")
+                    "backwards from the last; no other Q-value moves."
+                )
 
 
 # --- sarsa: each update against the SARSA target -------------------------------
@@ -252,8 +280,9 @@ def check_sarsa(student: Session, reference: Session, rng: random.Random) -> Non
                 else:
                     target = step[2] + gamma * before[(next_state, next_action)]
                     if len(town.actions(next_state)) == 2:
-                        greedy = [max(town.actions(next_state), key=lambda a: q[(next_state, a)])
-                                  for q in (before, after)]
+                        greedy = [
+                            max(town.actions(next_state), key=lambda a: q[(next_state, a)]) for q in (before, after)
+                        ]
                         if greedy[0] == greedy[1]:
                             greedy_taken.append(next_action == greedy[0])
                 want = dict(before)
@@ -268,15 +297,28 @@ def check_sarsa(student: Session, reference: Session, rng: random.Random) -> Non
                     )
                 state, action, before = next_state, next_action, after
                 steps += 1
-        expect(len(greedy_taken) >= SARSA_POOLED_CHOICES, (
-            f"SARSA({describe_settings(settings)}): in {steps} steps, only {len(greedy_taken)} led to a state with two "
-            "valid actions whose greedy action the update left alone; the test needs more"))
+        expect(
+            len(greedy_taken) >= SARSA_POOLED_CHOICES,
+            (
+                f"SARSA({describe_settings(settings)}): in {steps} steps, only {len(greedy_taken)} led to a state "
+                "with two "
+                "valid actions whose greedy action the update left alone; the test needs more"
+            ),
+        )
         p = 1 - epsilon / 2
-        expect_frequency(greedy_taken, len(greedy_taken), True, p, lambda count, lo, hi: (
-            f"SARSA({describe_settings(settings)}) committed to the greedy next action a' (the valid action with the "
-            f"highest Q in s', before the update) {count} times in {len(greedy_taken)} steps to a state with two "
-            f"valid actions; epsilon-greedy chooses it with probability {p:g}, so between {lo} and {hi} times is "
-            "expected. Choose a' epsilon-greedily, exploring too."))
+        expect_frequency(
+            greedy_taken,
+            len(greedy_taken),
+            True,
+            p,
+            lambda count, lo, hi: (
+                f"SARSA({describe_settings(settings)}) committed to the greedy next action a' (the valid action with "
+                "the "
+                f"highest Q in s', before the update) {count} times in {len(greedy_taken)} steps to a state with two "
+                f"valid actions; epsilon-greedy chooses it with probability {p:g}, so between {lo} and {hi} times is "
+                "expected. Choose a' epsilon-greedily, exploring too."
+            ),
+        )
     expect_own_generator(student, "SARSA", rng)
     expect_sarsa_commits_alike(student, rng)
 
@@ -284,8 +326,9 @@ def check_sarsa(student: Session, reference: Session, rng: random.Random) -> Non
 def random_rollout_step(town: FlakyTramMDP, rng: random.Random, state, action) -> tuple:
     """(reward, next_state, is_end) of `action` in `state`: a tram that fails with
     probability 0.3, a small integer reward."""
-    next_state = state if action == town.TRAM and rng.random() < 0.3 else (
-        2 * state if action == town.TRAM else state + 1)
+    next_state = (
+        state if action == town.TRAM and rng.random() < 0.3 else (2 * state if action == town.TRAM else state + 1)
+    )
     return float(rng.randint(-5, 3)), next_state, town.is_end(next_state)
 
 

@@ -50,7 +50,7 @@ def feed(agent: Agent, step: tuple, town: FlakyTramMDP, *, then_choose=None) -> 
     if then_choose is not None:
         requests.append(agent.request("get_action", then_choose, returns=valid_action(town.actions(then_choose))))
     replies = agent.session.batch(requests)
-    table = dict(zip(pairs, (float(v) for v in replies[1:1 + len(pairs)]), strict=True))
+    table = dict(zip(pairs, (float(v) for v in replies[1 : 1 + len(pairs)]), strict=True))
     return table, (replies[-1] if then_choose is not None else None)
 
 
@@ -97,6 +97,7 @@ def random_rollout(town: FlakyTramMDP, rng: random.Random, *, tram_fails: float 
 
 # --- Monte Carlo ------------------------------------------------------------------
 
+
 def utilities(rollout: list[tuple], gamma: float) -> list[float]:
     """u_t = r_t + gamma u_{t+1} for every step t of the rollout."""
     result, utility = [], 0.0
@@ -112,7 +113,7 @@ def monte_carlo_update(q: dict, rollout: list[tuple], gamma: float, eta: float, 
     starting from the result of the one before."""
     q = dict(q)
     order = list(zip(rollout, utilities(rollout, gamma)))
-    for (state, action, *_), utility in (reversed(order) if backwards else order):
+    for (state, action, *_), utility in reversed(order) if backwards else order:
         q[(state, action)] += eta * (utility - q[(state, action)])
     return q
 
@@ -122,8 +123,12 @@ def near_misses(q0: float, us: list[float], eta: float) -> list[float]:
     visit only, last visit only (or every update from the table before the rollout),
     one update towards the mean utility, and one update per visit from the old value."""
     mean = sum(us) / len(us)
-    return [q0 + eta * (us[0] - q0), q0 + eta * (us[-1] - q0), q0 + eta * (mean - q0),
-            q0 + eta * sum(u - q0 for u in us)]
+    return [
+        q0 + eta * (us[0] - q0),
+        q0 + eta * (us[-1] - q0),
+        q0 + eta * (mean - q0),
+        q0 + eta * sum(u - q0 for u in us),
+    ]
 
 
 def tells_repeats_apart(q: dict, rollout: list[tuple], gamma: float, eta: float) -> bool:
@@ -136,7 +141,10 @@ def tells_repeats_apart(q: dict, rollout: list[tuple], gamma: float, eta: float)
     correct = [monte_carlo_update(q, rollout, gamma, eta, backwards=b) for b in (False, True)]
     return bool(repeated) and all(
         abs(want[pair] - miss) > TELLING_GAP
-        for pair, us in repeated.items() for want in correct for miss in near_misses(q[pair], us, eta))
+        for pair, us in repeated.items()
+        for want in correct
+        for miss in near_misses(q[pair], us, eta)
+    )
 
 
 def rollout_with_repeats(town: FlakyTramMDP, rng: random.Random, q: dict, gamma: float, eta: float) -> list[tuple]:
@@ -152,6 +160,7 @@ def rollout_with_repeats(town: FlakyTramMDP, rng: random.Random, q: dict, gamma:
 
 
 # --- Q-learning ---------------------------------------------------------------------
+
 
 def q_learning_update(q: dict, step: tuple, gamma: float, eta: float, actions) -> dict:
     """Q after one Q-learning update on `step`; `actions(state)` are the valid actions."""

@@ -79,8 +79,9 @@ def agent_settings(mdp: FlakyTramMDP, rng: random.Random, **fixed) -> dict:
 
 
 def describe_settings(settings: dict) -> str:
-    return ", ".join(f"{k}={v}" for k, v in settings.items() if k in ("num_states", "discount", "epsilon",
-                                                                       "learning_rate"))
+    return ", ".join(
+        f"{k}={v}" for k, v in settings.items() if k in ("num_states", "discount", "epsilon", "learning_rate")
+    )
 
 
 # --- epsilon_greedy -------------------------------------------------------------
@@ -126,32 +127,56 @@ def check_epsilon_greedy(student: Session, reference: Session, rng: random.Rando
         weight, bias = random_parameters(mdp, rng)
         agent.call("set_parameters", weight, bias, returns=ANYTHING)
         q = {pair: q_of(weight, bias, *pair) for pair in state_action_pairs(mdp)}
-        shown = lambda state: ", ".join(f"Q({state}, {a!r})={q[(state, a)]:.4g}" for a in mdp.actions(state))
+
+        def shown(state):
+            return ", ".join(f"Q({state}, {a!r})={q[(state, a)]:.4g}" for a in mdp.actions(state))
+
         about = f"In a town of {len(mdp.states())} locations (num_states={len(mdp.states())}), with {{}}"
         greedy = {s: max(mdp.actions(s), key=lambda a: q[(s, a)]) for s in non_end}
         chosen = agent.calls("pi", [(s,) for s in non_end], returns=AN_ACTION)
         for state, action in zip(non_end, chosen, strict=True):
-            expect(action == greedy[state], about.format(shown(state)) + (
-                f", pi({state}) returned {action!r}; it should return the valid action with the highest Q, "
-                f"{greedy[state]!r} (the valid actions are self.actions({state}) = {mdp.actions(state)})"))
+            expect(
+                action == greedy[state],
+                about.format(shown(state))
+                + (
+                    f", pi({state}) returned {action!r}; it should return the valid action with the highest Q, "
+                    f"{greedy[state]!r} (the valid actions are self.actions({state}) = {mdp.actions(state)})"
+                ),
+            )
         for state in non_end:
             valid = mdp.actions(state)
             asked = FREQUENCY_CALLS if len(valid) > 1 else ONE_ACTION_CALLS
             chosen = agent.calls("get_action", [(state,)] * asked, returns=valid_action(valid))
             for action in valid:
                 p = epsilon / len(valid) + (1 - epsilon if action == greedy[state] else 0.0)
-                expect_frequency(chosen, asked, action, p, lambda count, lo, hi: about.format(
-                    f"epsilon={epsilon} and {shown(state)}") + (
-                    f", get_action({state}) chose {action!r} {count} times in {asked} calls; epsilon-greedy "
-                    f"chooses it with probability {p:g}, so between {lo} and {hi} times is expected"))
-        expect(same_parameters(read_parameters(agent, mdp), (weight, bias)),
-               "calling pi and get_action changed the parameters; choosing an action must not train the model")
+                expect_frequency(
+                    chosen,
+                    asked,
+                    action,
+                    p,
+                    lambda count, lo, hi: (
+                        about.format(f"epsilon={epsilon} and {shown(state)}")
+                        + (
+                            f", get_action({state}) chose {action!r} {count} times in {asked} calls; epsilon-greedy "
+                            f"chooses it with probability {p:g}, so between {lo} and {hi} times is expected"
+                        )
+                    ),
+                )
+        expect(
+            same_parameters(read_parameters(agent, mdp), (weight, bias)),
+            "calling pi and get_action changed the parameters; choosing an action must not train the model",
+        )
     two_actions = [s for s in non_end if len(mdp.actions(s)) > 1]
     weight, bias = random_parameters(mdp, rng)
     expect_same_seed_alike(
-        student, "EpsilonGreedyQ", agent_settings(mdp, rng, epsilon=0.5), "get_action",
-        [(two_actions[i % len(two_actions)],) for i in range(SAME_SEED_CALLS)], valid_action(ACTION_NAMES),
-        prepare=lambda agent: agent.call("set_parameters", weight, bias, returns=ANYTHING))
+        student,
+        "EpsilonGreedyQ",
+        agent_settings(mdp, rng, epsilon=0.5),
+        "get_action",
+        [(two_actions[i % len(two_actions)],) for i in range(SAME_SEED_CALLS)],
+        valid_action(ACTION_NAMES),
+        prepare=lambda agent: agent.call("set_parameters", weight, bias, returns=ANYTHING),
+    )
 
 
 # --- update: the semi-gradient step, worked out from the parameters before it ----------
@@ -175,20 +200,33 @@ def diagnose(before, got, want, step, target, mdp) -> str:
     lines = []
     for i in [own] + moved:
         if not close(w1[i], w2[i], FLOAT32_TOLERANCE):
-            lines.append(f"the weight of {describe_pair(i)} became {w1[i]:.6g}, but it should be {w2[i]:.6g} "
-                         f"(it was {w0[i]:.6g})")
+            lines.append(
+                f"the weight of {describe_pair(i)} became {w1[i]:.6g}, but it should be {w2[i]:.6g} "
+                f"(it was {w0[i]:.6g})"
+            )
     if not close(b1, b2, FLOAT32_TOLERANCE):
         lines.append(f"the bias became {b1:.6g}, but it should be {b2:.6g} (it was {b0:.6g})")
-    bootstrap = "" if is_end else (
-        f"; the maximum is over self.actions({next_state}) = {mdp.actions(next_state)}, of this town of "
-        f"{len(mdp.states())} locations")
-    hint = (f"The target is {target:.6g}" + (" (the reward: the rollout ended)" if is_end else bootstrap)
-            + f" and Q({state}, {action!r}) was {q_of(w0, b0, state, action):.6g}; one step on "
-            "0.5 * (Q - target)^2 moves only the weight of (state, action) and the bias, each by "
-            "-learning_rate * (Q - target).")
+    bootstrap = (
+        ""
+        if is_end
+        else (
+            f"; the maximum is over self.actions({next_state}) = {mdp.actions(next_state)}, of this town of "
+            f"{len(mdp.states())} locations"
+        )
+    )
+    hint = (
+        f"The target is {target:.6g}"
+        + (" (the reward: the rollout ended)" if is_end else bootstrap)
+        + f" and Q({state}, {action!r}) was {q_of(w0, b0, state, action):.6g}; one step on "
+        "0.5 * (Q - target)^2 moves only the weight of (state, action) and the bias, each by "
+        "-learning_rate * (Q - target)."
+    )
     if moved and not is_end:
-        hint += (" Your step also moved the weight of " + ", ".join(describe_pair(i) for i in moved)
-                 + ": the target must be a constant (no gradient through the next state's Q).")
+        hint += (
+            " Your step also moved the weight of "
+            + ", ".join(describe_pair(i) for i in moved)
+            + ": the target must be a constant (no gradient through the next state's Q)."
+        )
     return "; ".join(lines) + ". " + hint
 
 
@@ -216,20 +254,26 @@ def check_update(student: Session, reference: Session, rng: random.Random) -> No
         agent = student.new("ParameterizedQLearning", **settings)
         if from_constructor:
             before = read_parameters(agent, mdp)
-            theirs = reference.memo(("initial", len(mdp.states()), settings["seed"]), lambda: read_parameters(
-                reference.new("ParameterizedQLearning", **settings), mdp))
-            expect(same_parameters(before, theirs),
-                   f"a new ParameterizedQLearning(num_states={len(mdp.states())}, seed={settings['seed']}) does not "
-                   "start from the parameters the locked constructor gives; do not replace or re-initialise "
-                   "self.model")
+            theirs = reference.memo(
+                ("initial", len(mdp.states()), settings["seed"]),
+                lambda: read_parameters(reference.new("ParameterizedQLearning", **settings), mdp),
+            )
+            expect(
+                same_parameters(before, theirs),
+                f"a new ParameterizedQLearning(num_states={len(mdp.states())}, seed={settings['seed']}) does not "
+                "start from the parameters the locked constructor gives; do not replace or re-initialise "
+                "self.model",
+            )
         else:
             before = random_parameters(mdp, rng)
             agent.call("set_parameters", *before, returns=ANYTHING)
         script = decisive_script(mdp, rng, before, gamma, eta)
         requests = []
         for step in script:
-            requests += [agent.request("incorporate_feedback", *step, returns=ANYTHING),
-                         agent.request("get_parameters", returns=reply)]
+            requests += [
+                agent.request("incorporate_feedback", *step, returns=ANYTHING),
+                agent.request("get_parameters", returns=reply),
+            ]
         results = student.batch(requests)
         start = "the constructor's parameters" if from_constructor else "parameters set with set_parameters"
         for index, step in enumerate(script):
@@ -237,17 +281,21 @@ def check_update(student: Session, reference: Session, rng: random.Random) -> No
             want_weight, want_bias, target = expected_step(*before, step, gamma, eta, mdp)
             if not same_parameters(got, (want_weight, want_bias)):
                 raise Failed(
-                    f"ParameterizedQLearning({describe_settings(settings)}), starting from {start}: after the feedback\n  "
-                    + "\n  ".join(describe_step(s) for s in script[max(0, index - 5):index + 1])
-                    + "\n" + diagnose(before, got, (want_weight, want_bias), step, target, mdp)
+                    f"ParameterizedQLearning({describe_settings(settings)}), starting from {start}: after the "
+                    "feedback\n  "
+                    + "\n  ".join(describe_step(s) for s in script[max(0, index - 5) : index + 1])
+                    + "\n"
+                    + diagnose(before, got, (want_weight, want_bias), step, target, mdp)
                 )
             before = got
         pairs = state_action_pairs(mdp)
         values = agent.calls("q_value", pairs, returns=FINITE_NUMBER)
         for pair, value in zip(pairs, values, strict=True):
             want = q_of(*before, *pair)
-            expect(close(value, want, FLOAT32_TOLERANCE),
-                   f"after the script, q_value{pair} returned {value!r}, but the model's parameters give {want:.6g}")
+            expect(
+                close(value, want, FLOAT32_TOLERANCE),
+                f"after the script, q_value{pair} returned {value!r}, but the model's parameters give {want:.6g}",
+            )
 
 
 PARTS = {

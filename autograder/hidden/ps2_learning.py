@@ -29,8 +29,11 @@ TOWNS = {
     SWAPPED_FARES: FlakyTramMDP(num_locs=6, failure_prob=0.1, walk_cost=2.0, tram_cost=1.0),
 }
 # The states where the towns' pi* differ (state 1); the policy is checked there.
-WHERE_TOWNS_DIFFER = sorted(s for s, a in value_iteration(TOWNS[COURSE_TRAM]).policy.items()
-                            if value_iteration(TOWNS[SWAPPED_FARES]).policy[s] != a)
+WHERE_TOWNS_DIFFER = sorted(
+    s
+    for s, a in value_iteration(TOWNS[COURSE_TRAM]).policy.items()
+    if value_iteration(TOWNS[SWAPPED_FARES]).policy[s] != a
+)
 LEARNING_TRIALS = 150
 # In each town the mean utility of the last half of the trials may fall below the
 # reference's by this much. Student and reference see the same environment seed and the
@@ -61,7 +64,7 @@ def late_utility(session: Session, mdp: FlakyTramMDP, settings: dict, simulation
     """The agent's mean utility over the last half of LEARNING_TRIALS trials in `mdp`, and the agent."""
     agent = session.new("ParameterizedQLearning", **settings)
     run = simulate_remote(agent, mdp, LEARNING_TRIALS, simulation_seed, what="ParameterizedQLearning")
-    return statistics.fmean(run.utilities[LEARNING_TRIALS // 2:]), agent
+    return statistics.fmean(run.utilities[LEARNING_TRIALS // 2 :]), agent
 
 
 def check_learning(student: Session, reference: Session, rng: random.Random) -> None:
@@ -71,30 +74,57 @@ def check_learning(student: Session, reference: Session, rng: random.Random) -> 
     still explores there as epsilon-greedy does."""
     for where, mdp in TOWNS.items():
         optimal = value_iteration(mdp)
-        settings = dict(actions=tram_action_table(mdp), num_states=len(mdp.states()), discount=1.0, epsilon=0.4,
-                        learning_rate=0.1, seed=rng.randrange(2**31))
+        settings = dict(
+            actions=tram_action_table(mdp),
+            num_states=len(mdp.states()),
+            discount=1.0,
+            epsilon=0.4,
+            learning_rate=0.1,
+            seed=rng.randrange(2**31),
+        )
         simulation_seed = rng.randrange(2**31)
-        theirs = reference.memo(("learning", repr(mdp), settings["seed"], simulation_seed),
-                                lambda: late_utility(reference, mdp, settings, simulation_seed)[0])
+        theirs = reference.memo(
+            ("learning", repr(mdp), settings["seed"], simulation_seed),
+            lambda: late_utility(reference, mdp, settings, simulation_seed)[0],
+        )
         mine, agent = late_utility(student, mdp, settings, simulation_seed)
         tolerance = LEARNING_TOLERANCE[where]
-        expect(mine >= theirs - tolerance, (
-            f"ParameterizedQLearning with epsilon 0.4 and learning rate 0.1 earned a mean utility of {mine:.3f} over "
-            f"trials {LEARNING_TRIALS // 2 + 1}-{LEARNING_TRIALS} in {where}; the reference earns {theirs:.3f} "
-            f"(V*(1) = {optimal.values[1]:.3f}); more than {tolerance} below it means the agent is not "
-            "learning"))
+        expect(
+            mine >= theirs - tolerance,
+            (
+                f"ParameterizedQLearning with epsilon 0.4 and learning rate 0.1 earned a mean utility of {mine:.3f} "
+                "over "
+                f"trials {LEARNING_TRIALS // 2 + 1}-{LEARNING_TRIALS} in {where}; the reference earns {theirs:.3f} "
+                f"(V*(1) = {optimal.values[1]:.3f}); more than {tolerance} below it means the agent is not "
+                "learning"
+            ),
+        )
         chosen = agent.calls("pi", [(s,) for s in WHERE_TOWNS_DIFFER], returns=AN_ACTION)
         greedy = {s: str(a) for s, a in zip(WHERE_TOWNS_DIFFER, chosen, strict=True)}
         best = {s: optimal.policy[s] for s in WHERE_TOWNS_DIFFER}
-        expect(greedy == best,
-               f"after {LEARNING_TRIALS} trials in {where} the greedy policy of your ParameterizedQLearning is "
-               f"{greedy} where the towns differ; that town's pi* is {best} there (an agent learns the best policy "
-               "from the rewards it gets, and the best policy differs between towns)")
+        expect(
+            greedy == best,
+            f"after {LEARNING_TRIALS} trials in {where} the greedy policy of your ParameterizedQLearning is "
+            f"{greedy} where the towns differ; that town's pi* is {best} there (an agent learns the best policy "
+            "from the rewards it gets, and the best policy differs between towns)",
+        )
         for state, action in greedy.items():
-            explored = agent.calls("get_action", [(state,)] * EXPLORATION_CALLS, returns=valid_action(mdp.actions(state)))
+            explored = agent.calls(
+                "get_action", [(state,)] * EXPLORATION_CALLS, returns=valid_action(mdp.actions(state))
+            )
             p = 1 - 0.4 + 0.4 / len(mdp.actions(state))
-            expect_frequency(explored, EXPLORATION_CALLS, action, p, lambda count, lo, hi: (
-                f"after {LEARNING_TRIALS} trials in {where}, get_action({state}) chose the greedy action {action!r} "
-                f"{count} times in {EXPLORATION_CALLS} calls; a ParameterizedQLearning built with epsilon 0.4 still "
-                f"explores while it learns and chooses it with probability {p:g}, so between {lo} and {hi} times is "
-                "expected"))
+            expect_frequency(
+                explored,
+                EXPLORATION_CALLS,
+                action,
+                p,
+                lambda count, lo, hi: (
+                    f"after {LEARNING_TRIALS} trials in {where}, get_action({state}) chose the greedy action "
+                    f"{action!r} "
+                    f"{count} times in {EXPLORATION_CALLS} calls; a ParameterizedQLearning built with epsilon 0.4 "
+                    "still "
+                    f"explores while it learns and chooses it with probability {p:g}, so between {lo} and {hi} times "
+                    "is "
+                    "expected"
+                ),
+            )

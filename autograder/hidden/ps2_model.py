@@ -55,7 +55,9 @@ def parameters_reply(mdp: FlakyTramMDP) -> Returns:
     n = num_features(mdp)
     return Returns(
         f"{n} finite weights and a finite bias (did your code replace self.model, or make a parameter NaN or "
-        "infinite?)", record({"weight": list_of(n, FINITE_NUMBER), "bias": FINITE_NUMBER}).accepts)
+        "infinite?)",
+        record({"weight": list_of(n, FINITE_NUMBER), "bias": FINITE_NUMBER}).accepts,
+    )
 
 
 def parameters(value) -> tuple[list[float], float]:

@@ -81,12 +81,16 @@ def town_name(town: FlakyTramMDP) -> str:
 def learn_in(session: Session, town: FlakyTramMDP, agent_seed: int, simulation_seed: int) -> tuple[float, Agent]:
     """A new agent's mean utility over the second half of LEARNING_TRIALS trials in `town`
     (simulated here, in the grader, through requests), and the agent."""
-    settings = dict(actions=tram_action_table(town), states=town.states(), discount=town.discount(),
-                    learning_rate=LEARNING_RATE, seed=agent_seed)
+    settings = dict(
+        actions=tram_action_table(town),
+        states=town.states(),
+        discount=town.discount(),
+        learning_rate=LEARNING_RATE,
+        seed=agent_seed,
+    )
     agent = session.new("Reinforce", **settings)
-    run = simulate_remote(agent, town, LEARNING_TRIALS, simulation_seed, max_steps=LEARNING_MAX_STEPS,
-                          what="Reinforce")
-    return statistics.fmean(run.utilities[LEARNING_TRIALS // 2:]), agent
+    run = simulate_remote(agent, town, LEARNING_TRIALS, simulation_seed, max_steps=LEARNING_MAX_STEPS, what="Reinforce")
+    return statistics.fmean(run.utilities[LEARNING_TRIALS // 2 :]), agent
 
 
 def probability_of_best(agent: Agent, town: FlakyTramMDP, as_probabilities) -> float:
@@ -96,8 +100,11 @@ def probability_of_best(agent: Agent, town: FlakyTramMDP, as_probabilities) -> f
     valid = town.actions(state)
     probabilities = as_probabilities(agent.call("pi", state, returns=ANYTHING), state, valid)
     total = sum(probabilities)
-    expect(total > 0 and min(probabilities) >= 0, f"after learning on {town_name(town)}, pi({state}) = "
-           f"{probabilities} is not a probability distribution over {valid}")
+    expect(
+        total > 0 and min(probabilities) >= 0,
+        f"after learning on {town_name(town)}, pi({state}) = "
+        f"{probabilities} is not a probability distribution over {valid}",
+    )
     return probabilities[valid.index(value_iteration(town).policy[state])] / total
 
 
@@ -106,20 +113,29 @@ def check_learning(student: Session, reference: Session, rng: random.Random, as_
     earns over the second half of its trials, and its pi(1) favours that town's pi*(1)."""
     agent_seed, simulation_seed = rng.randrange(2**31), rng.randrange(2**31)
     for town in TOWNS:
-        theirs = reference.memo(("learning", repr(town), agent_seed, simulation_seed),
-                                lambda: learn_in(reference, town, agent_seed, simulation_seed)[0])
+        theirs = reference.memo(
+            ("learning", repr(town), agent_seed, simulation_seed),
+            lambda: learn_in(reference, town, agent_seed, simulation_seed)[0],
+        )
         mine, agent = learn_in(student, town, agent_seed, simulation_seed)
         where = f"Reinforce with learning rate {LEARNING_RATE} for {LEARNING_TRIALS} trials on {town_name(town)}"
         optimal = value_iteration(town)
-        expect(mine >= theirs - UTILITY_TOLERANCE, (
-            f"{where} earned a mean utility of {mine:.3f} over trials {LEARNING_TRIALS // 2 + 1}-{LEARNING_TRIALS}; "
-            f"the reference earns {theirs:.3f} (V*(1) = {optimal.values[1]:.3f}); more than {UTILITY_TOLERANCE} "
-            "below it means the agent is not learning"
-        ))
+        expect(
+            mine >= theirs - UTILITY_TOLERANCE,
+            (
+                f"{where} earned a mean utility of {mine:.3f} over trials "
+                f"{LEARNING_TRIALS // 2 + 1}-{LEARNING_TRIALS}; "
+                f"the reference earns {theirs:.3f} (V*(1) = {optimal.values[1]:.3f}); more than {UTILITY_TOLERANCE} "
+                "below it means the agent is not learning"
+            ),
+        )
         best = optimal.policy[DISTINGUISHING_STATE]
         p = probability_of_best(agent, town, as_probabilities)
-        expect(p >= POLICY_FLOOR, (
-            f"{where}: pi({DISTINGUISHING_STATE}) gives {best!r}, the best action there, a probability of {p:.3f}; "
-            f"a learning agent gives it more than {POLICY_FLOOR} (its rewards make {best!r} the better choice in "
-            f"state {DISTINGUISHING_STATE} in this town), so the agent is not learning from its rewards"
-        ))
+        expect(
+            p >= POLICY_FLOOR,
+            (
+                f"{where}: pi({DISTINGUISHING_STATE}) gives {best!r}, the best action there, a probability of {p:.3f}; "
+                f"a learning agent gives it more than {POLICY_FLOOR} (its rewards make {best!r} the better choice in "
+                f"state {DISTINGUISHING_STATE} in this town), so the agent is not learning from its rewards"
+            ),
+        )

@@ -91,16 +91,23 @@ def as_probabilities(value, state, valid) -> list[float]:
         if not isinstance(items, list):  # a 0-d array: one number, not a 1-D tensor
             raise TypeError
     except TypeError:
-        raise Failed(f"pi({state}) returned {value!r}; it should return a 1-D tensor of probabilities, "
-                     f"one per valid action {valid}") from None
+        raise Failed(
+            f"pi({state}) returned {value!r}; it should return a 1-D tensor of probabilities, "
+            f"one per valid action {valid}"
+        ) from None
     if any(isinstance(x, list) for x in items) or not all(
-            isinstance(x, (int, float)) and not isinstance(x, bool) for x in items):
-        raise Failed(f"pi({state}) returned {items!r}; it should return a 1-D tensor of probabilities, "
-                     f"one per valid action {valid}")
+        isinstance(x, (int, float)) and not isinstance(x, bool) for x in items
+    ):
+        raise Failed(
+            f"pi({state}) returned {items!r}; it should return a 1-D tensor of probabilities, "
+            f"one per valid action {valid}"
+        )
     if len(items) != len(valid):
-        raise Failed(f"pi({state}) has {len(items)} entries, {items}, but the valid actions in state {state} "
-                     f"are {valid}: return one probability per valid action, in the order of "
-                     "self.actions(state), and give the invalid ones none")
+        raise Failed(
+            f"pi({state}) has {len(items)} entries, {items}, but the valid actions in state {state} "
+            f"are {valid}: return one probability per valid action, in the order of "
+            "self.actions(state), and give the invalid ones none"
+        )
     if not all(math.isfinite(x) for x in items):
         raise Failed(f"pi({state}) = {items} is not finite")
     return [float(x) for x in items]
@@ -111,6 +118,7 @@ def nonend_states(mdp: FlakyTramMDP) -> list[int]:
 
 
 # --- policy ---------------------------------------------------------------------
+
 
 def check_policy(student: Session, reference: Session, rng: random.Random) -> None:
     """pi(s) is the softmax of the logits theta[., s] over the valid actions only, aligned
@@ -135,20 +143,30 @@ def check_policy(student: Session, reference: Session, rng: random.Random) -> No
             got = as_probabilities(value, state, valid)
             want = softmax_policy(mdp, settings["all_actions"], weight, state)
             total = sum(got)
-            expect(abs(total - 1.0) <= FLOAT32_TOLERANCE and min(got) >= -FLOAT32_TOLERANCE, (
-                f"{describe_settings(settings)} with {what}: pi({state}) = {fmt(got)} "
-                f"{'sums to ' + format(total, '.6g') if abs(total - 1.0) > FLOAT32_TOLERANCE else 'has a negative entry'}; "
-                f"it should be a probability distribution over the valid actions {valid}, here {fmt(want)}"
-            ))
-            expect(all(abs(g - w) <= FLOAT32_TOLERANCE for g, w in zip(got, want)), (
-                f"{describe_settings(settings)} with {what}: pi({state}) = {fmt(got)}, but the softmax of the "
-                f"logits of the valid actions {valid} (in that order) is {fmt(want)}"
-            ))
+            problem = f"sums to {total:.6g}" if abs(total - 1.0) > FLOAT32_TOLERANCE else "has a negative entry"
+            expect(
+                abs(total - 1.0) <= FLOAT32_TOLERANCE and min(got) >= -FLOAT32_TOLERANCE,
+                (
+                    f"{describe_settings(settings)} with {what}: pi({state}) = {fmt(got)} {problem}; "
+                    f"it should be a probability distribution over the valid actions {valid}, here {fmt(want)}"
+                ),
+            )
+            expect(
+                all(abs(g - w) <= FLOAT32_TOLERANCE for g, w in zip(got, want)),
+                (
+                    f"{describe_settings(settings)} with {what}: pi({state}) = {fmt(got)}, but the softmax of the "
+                    f"logits of the valid actions {valid} (in that order) is {fmt(want)}"
+                ),
+            )
 
 
 def describe_weights(mdp, all_actions, weight) -> str:
-    parts = [f"theta[{a}, {s}] = {weight[i][j]:g}" for i, a in enumerate(all_actions)
-             for j, s in enumerate(mdp.states()) if not mdp.is_end(s)]
+    parts = [
+        f"theta[{a}, {s}] = {weight[i][j]:g}"
+        for i, a in enumerate(all_actions)
+        for j, s in enumerate(mdp.states())
+        if not mdp.is_end(s)
+    ]
     return ", ".join(parts)
 
 
@@ -228,18 +246,37 @@ def check_sampling(student: Session, reference: Session, rng: random.Random) -> 
                 continue
             own = own_policy(agent, state, valid)
             probabilities = own or softmax_policy(mdp, order, weight, state)
-            whose = "" if own else (f" (the softmax of its logits: your pi({state}) does not give each valid action "
-                                    f"at least {MIN_OWN_PROBABILITY})")
+            whose = (
+                ""
+                if own
+                else (
+                    f" (the softmax of its logits: your pi({state}) does not give each valid action "
+                    f"at least {MIN_OWN_PROBABILITY})"
+                )
+            )
             for action, p in zip(valid, probabilities):
-                expect_frequency(chosen, calls, action, p, lambda count, lo, hi: (
-                    f"{describe_settings(settings)} with theta set so that pi({state}) = "
-                    f"{fmt(probabilities)}{whose} over {valid}: get_action({state}) chose {action!r} {count} times in "
-                    f"{CALLS_PER_STATE} calls; sampling from pi chooses it with probability {p:.4g}, so between "
-                    f"{lo} and {hi} times is expected"
-                ))
+                expect_frequency(
+                    chosen,
+                    calls,
+                    action,
+                    p,
+                    lambda count, lo, hi: (
+                        f"{describe_settings(settings)} with theta set so that pi({state}) = "
+                        f"{fmt(probabilities)}{whose} over {valid}: get_action({state}) chose {action!r} {count} "
+                        "times in "
+                        f"{CALLS_PER_STATE} calls; sampling from pi chooses it with probability {p:.4g}, so between "
+                        f"{lo} and {hi} times is expected"
+                    ),
+                )
     # States 1 to 3 have both actions on every tram of 6 locations or more.
-    expect_same_seed_alike(student, "Reinforce", settings_for(mdp, rng), "get_action", SAME_SEED_CALLS,
-                           returns=valid_action([FlakyTramMDP.WALK, FlakyTramMDP.TRAM]))
+    expect_same_seed_alike(
+        student,
+        "Reinforce",
+        settings_for(mdp, rng),
+        "get_action",
+        SAME_SEED_CALLS,
+        returns=valid_action([FlakyTramMDP.WALK, FlakyTramMDP.TRAM]),
+    )
 
 
 def own_policy(agent: Agent, state, valid) -> list[float] | None:
@@ -256,8 +293,9 @@ def own_policy(agent: Agent, state, valid) -> list[float] | None:
 
 # --- feedback: scripted rollouts against the reference -----------------------------
 
+
 def utility_of(rollout: list[tuple], discount: float) -> float:
-    return sum(discount ** t * step[2] for t, step in enumerate(rollout))
+    return sum(discount**t * step[2] for t, step in enumerate(rollout))
 
 
 # The trams of the scripts: the notebook's, and two of other sizes (every rollout of
@@ -284,8 +322,10 @@ def parameters_along(agent: Agent, weight, steps: list[tuple]) -> list:
     shape = matrix_of(len(weight), len(weight[0]), FINITE_NUMBER)
     requests = [agent.request("set_parameters", weight, returns=ANYTHING)]
     for step in steps:
-        requests += [agent.request("incorporate_feedback", *step, returns=ANYTHING),
-                     agent.request("get_parameters", returns=shape)]
+        requests += [
+            agent.request("incorporate_feedback", *step, returns=ANYTHING),
+            agent.request("get_parameters", returns=shape),
+        ]
     return agent.session.batch(requests)[2::2]
 
 
@@ -312,25 +352,29 @@ def check_feedback(student: Session, reference: Session, rng: random.Random) -> 
         key = ("feedback", describe_settings(settings), settings["seed"], str(weight), tuple(steps))
         expected = reference.memo(key, lambda: parameters_along(reference.new("Reinforce", **settings), weight, steps))
         got = parameters_along(student.new("Reinforce", **settings), weight, steps)
-        ends = [sum(len(r) for r in rollouts[:k + 1]) - 1 for k in range(len(rollouts))]
+        ends = [sum(len(r) for r in rollouts[: k + 1]) - 1 for k in range(len(rollouts))]
         for index, (mine, want) in enumerate(zip(got, expected, strict=True)):
             matrix = as_matrix(mine, len(order), len(mdp.states()))
             if matrix is None:
-                raise Failed(f"get_parameters() returned {mine!r}; theta should keep its shape "
-                             f"({len(order)}, {len(mdp.states())})")
+                raise Failed(
+                    f"get_parameters() returned {mine!r}; theta should keep its shape "
+                    f"({len(order)}, {len(mdp.states())})"
+                )
             for i, action in enumerate(order):
                 for j, state in enumerate(mdp.states()):
                     if close(matrix[i][j], want[i][j], FLOAT32_TOLERANCE):
                         continue
                     number = next(k for k, end in enumerate(ends) if index <= end)
                     first = ends[number - 1] + 1 if number else 0
-                    shown = steps[first:index + 1]
+                    shown = steps[first : index + 1]
                     mid = index not in ends
                     before = weight if index == 0 else as_matrix(expected[index - 1], len(order), len(mdp.states()))
                     raise Failed(
-                        f"{describe_settings(settings)}, with theta set to " + describe_weights(mdp, order, weight)
+                        f"{describe_settings(settings)}, with theta set to "
+                        + describe_weights(mdp, order, weight)
                         + (f", then {number} rollout(s) of feedback" if number else "")
-                        + ": after the feedback\n  " + "\n  ".join(describe_step(s) for s in shown)
+                        + ": after the feedback\n  "
+                        + "\n  ".join(describe_step(s) for s in shown)
                         + f"\nyour theta[{action}, {state}] is {matrix[i][j]:.6g}, but it should be "
                         f"{want[i][j]:.6g} (it was {before[i][j]:.6g} before this step)."
                         + (" The rollout has not ended: theta should not move yet." if mid else "")
@@ -338,6 +382,7 @@ def check_feedback(student: Session, reference: Session, rng: random.Random) -> 
 
 
 # --- learning in two towns (see ps3_learning) ----------------------------------------
+
 
 def check_learning(student: Session, reference: Session, rng: random.Random) -> None:
     """In two towns that only their fares tell apart, the agent earns about what the

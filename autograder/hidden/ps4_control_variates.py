@@ -59,8 +59,12 @@ TORCH_TOLERANCE = 1e-5
 def parameters_shape(mdp: FlakyTramMDP):
     """What the locked get_parameters returns: theta (a row per action, a column per
     state) and w."""
-    return record({"policy.weight": matrix_of(len(ACTION_NAMES), len(mdp.states())),
-                   "value.weight": matrix_of(1, len(mdp.states()))})
+    return record(
+        {
+            "policy.weight": matrix_of(len(ACTION_NAMES), len(mdp.states())),
+            "value.weight": matrix_of(1, len(mdp.states())),
+        }
+    )
 
 
 def agent_settings(mdp: FlakyTramMDP, rng: random.Random, order=ACTION_NAMES, **fixed) -> dict:
@@ -105,17 +109,21 @@ def random_parameters(mdp: FlakyTramMDP, rng: random.Random, gap: tuple[float, f
 def flat_parameters(values: dict) -> dict[str, float]:
     """{"policy.weight[0][3]": value, ...} for every parameter in `values`, what the
     agent's get_parameters() returned (a reply that parameters_shape accepted)."""
-    return {f"{name}[{i}][{j}]": float(x) for name in PARAMETER_NAMES
-            for i, row in enumerate(values[name]) for j, x in enumerate(row)}
+    return {
+        f"{name}[{i}][{j}]": float(x)
+        for name in PARAMETER_NAMES
+        for i, row in enumerate(values[name])
+        for j, x in enumerate(row)
+    }
 
 
 def describe_parameter(name: str, settings: dict) -> str:
-    """"policy.weight[1][2]" -> a reader's description."""
+    """ "policy.weight[1][2]" -> a reader's description."""
     if name.startswith("policy.weight"):
-        row, column = (int(x) for x in name[len("policy.weight["):-1].split("]["))
+        row, column = (int(x) for x in name[len("policy.weight[") : -1].split("]["))
         return f"{name} (the logit of {settings['all_actions'][row]!r} in state {settings['states'][column]})"
     if name.startswith("value.weight"):
-        column = int(name[len("value.weight[0]["):-1])
+        column = int(name[len("value.weight[0][") : -1])
         return f"{name} (the critic's weight of state {settings['states'][column]})"
     return name
 
@@ -140,8 +148,11 @@ SAME_SEED_CALLS = 100
 def check_softmax_policy(student: Session, reference: Session, rng: random.Random) -> None:
     """pi(s) is the softmax of the valid actions' logits (rows all_actions.index(a), on a
     tram of any size); get_action samples from it with the agent's own generator."""
-    cases = [(MDP, ACTION_ORDERS[0], None), (MDP, ACTION_ORDERS[1], (1.0, 2.4)),
-             (LARGER_MDP, ACTION_ORDERS[0], (1.0, 2.4))]
+    cases = [
+        (MDP, ACTION_ORDERS[0], None),
+        (MDP, ACTION_ORDERS[1], (1.0, 2.4)),
+        (LARGER_MDP, ACTION_ORDERS[0], (1.0, 2.4)),
+    ]
     for mdp, order, gap in cases:
         settings = agent_settings(mdp, rng, order)
         parameters = random_parameters(mdp, rng, gap) if gap else None
@@ -149,8 +160,9 @@ def check_softmax_policy(student: Session, reference: Session, rng: random.Rando
         if parameters is not None:
             agent.call("set_parameters", parameters, returns=ANYTHING)
         weight = parameters["policy.weight"] if parameters else [[0.0] * len(mdp.states())] * 2
-        shown = (f"SoftmaxPolicy({describe_settings(settings)}) with "
-                 + ("all parameters zero" if parameters is None else f"policy.weight={weight}"))
+        shown = f"SoftmaxPolicy({describe_settings(settings)}) with " + (
+            "all parameters zero" if parameters is None else f"policy.weight={weight}"
+        )
         states = [s for s in mdp.states() if not mdp.is_end(s)]
         probabilities_got = agent.calls("action_probabilities", [(s,) for s in states], returns=PROBABILITIES)
         for state, got in zip(states, probabilities_got, strict=True):
@@ -158,8 +170,9 @@ def check_softmax_policy(student: Session, reference: Session, rng: random.Rando
         for state, probabilities_state in zip(states, probabilities_got, strict=True):
             check_frequencies(agent, mdp, state, probabilities_state, shown)
     settings = agent_settings(MDP, rng)
-    expect_same_seed_alike(student, "SoftmaxPolicy", settings, "get_action", [(1,)] * SAME_SEED_CALLS,
-                           returns=valid_action(MDP.actions(1)))
+    expect_same_seed_alike(
+        student, "SoftmaxPolicy", settings, "get_action", [(1,)] * SAME_SEED_CALLS, returns=valid_action(MDP.actions(1))
+    )
 
 
 def check_probabilities(mdp: FlakyTramMDP, order, weight, state, got: dict, shown: str) -> None:
@@ -167,15 +180,22 @@ def check_probabilities(mdp: FlakyTramMDP, order, weight, state, got: dict, show
     valid = mdp.actions(state)
     column = mdp.states().index(state)
     want = dict(zip(valid, softmax([weight[list(order).index(a)][column] for a in valid])))
-    expect(set(got) == set(valid), (
-        f"{shown}, pi({state}) gave probabilities for {sorted(got)}; it must give one per valid action {valid}, in "
-        "the order of self.actions(state)"
-    ))
+    expect(
+        set(got) == set(valid),
+        (
+            f"{shown}, pi({state}) gave probabilities for {sorted(got)}; it must give one per valid action {valid}, in "
+            "the order of self.actions(state)"
+        ),
+    )
     for action in valid:
-        expect(close(got[action], want[action], TORCH_TOLERANCE), (
-            f"{shown}, pi({state}) gives {action!r} the probability {float(got[action]):.6g}; the softmax of the valid "
-            f"actions' logits gives {want[action]:.6g} (the logit of action a is row all_actions.index(a) of theta)"
-        ))
+        expect(
+            close(got[action], want[action], TORCH_TOLERANCE),
+            (
+                f"{shown}, pi({state}) gives {action!r} the probability {float(got[action]):.6g}; the softmax of the "
+                "valid "
+                f"actions' logits gives {want[action]:.6g} (the logit of action a is row all_actions.index(a) of theta)"
+            ),
+        )
 
 
 def check_frequencies(agent: Agent, mdp: FlakyTramMDP, state, probabilities_state: dict, shown: str) -> None:
@@ -185,11 +205,18 @@ def check_frequencies(agent: Agent, mdp: FlakyTramMDP, state, probabilities_stat
     chosen = agent.calls("get_action", [(state,)] * calls, returns=valid_action(valid))
     for action in valid:
         p = float(probabilities_state[action])
-        expect_frequency(chosen, calls, action, p, lambda count, lo, hi: (
-            f"{shown}, get_action({state}) chose {action!r} {count} times in {calls} calls; your pi({state}) gives it "
-            f"the probability {p:.4f}, so between {lo} and {hi} times is expected: sample from pi, do not take the "
-            "most likely action"
-        ))
+        expect_frequency(
+            chosen,
+            calls,
+            action,
+            p,
+            lambda count, lo, hi: (
+                f"{shown}, get_action({state}) chose {action!r} {count} times in {calls} calls; your pi({state}) "
+                "gives it "
+                f"the probability {p:.4f}, so between {lo} and {hi} times is expected: sample from pi, do not take the "
+                "most likely action"
+            ),
+        )
 
 
 def softmax(logits: list[float]) -> list[float]:
@@ -209,8 +236,10 @@ def parameters_along(agent: Agent, mdp: FlakyTramMDP, script: list[tuple]) -> li
     """The agent's parameters after each step of `script` (one round trip for the lot)."""
     requests = []
     for step in script:
-        requests += [agent.request("incorporate_feedback", *step, returns=ANYTHING),
-                     agent.request("get_parameters", returns=parameters_shape(mdp))]
+        requests += [
+            agent.request("incorporate_feedback", *step, returns=ANYTHING),
+            agent.request("get_parameters", returns=parameters_shape(mdp)),
+        ]
     answers = agent.session.batch(requests)
     return [flat_parameters(values) for values in answers[1::2]]
 
@@ -248,13 +277,16 @@ def check_against_reference(class_name: str):
             mine.call("set_parameters", parameters, returns=ANYTHING)
             seen = parameters_along(mine, mdp, script)
             for index, (step, got) in enumerate(zip(script, seen, strict=True)):
-                wrong = next((name for name in expected[index] if not close(got[name], expected[index][name], TORCH_TOLERANCE)), None)
+                wrong = next(
+                    (name for name in expected[index] if not close(got[name], expected[index][name], TORCH_TOLERANCE)),
+                    None,
+                )
                 if wrong is not None:
                     before = expected[index - 1][wrong] if index else None
                     was = f" (it was {before:.6g} before this step)" if before is not None else ""
                     raise Failed(
                         f"{context}, starting from the parameters {parameters}: after the feedback\n  "
-                        + "\n  ".join(describe_step(s) for s in script[max(0, index - 7):index + 1])
+                        + "\n  ".join(describe_step(s) for s in script[max(0, index - 7) : index + 1])
                         + f"\nyour {describe_parameter(wrong, settings)} is {got[wrong]:.6g}, but it should be "
                         f"{expected[index][wrong]:.6g}{was}."
                     )

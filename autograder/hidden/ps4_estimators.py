@@ -47,10 +47,10 @@ LECTURE_OFFSETS = [-6.0, -6.0, 6.0, 6.0]
 # statistics (below 3) cannot move a normal tail that far out by the factor 1e40 that would
 # matter. (The noise variance is held to 1 +- 0.07 in the fourth: any error above 0.15 is caught.)
 ESTIMATOR_CONFIGURATIONS = [
-    (LECTURE_POINTS, [0.1] * 4),              # the lecture's weights: they sum to 0.4, not 1
-    (LECTURE_POINTS, [0.1, 0.4, 0.2, 0.3]),   # the 2026 edition's weights
-    ([0.0, 10.0], [1.0, 3.0]),                # uneven weights: an index drawn uniformly shows
-    ([2.5, 2.5, 2.5], [0.5, 1.0, 1.5]),       # equal points: the noise is all the variance
+    (LECTURE_POINTS, [0.1] * 4),  # the lecture's weights: they sum to 0.4, not 1
+    (LECTURE_POINTS, [0.1, 0.4, 0.2, 0.3]),  # the 2026 edition's weights
+    ([0.0, 10.0], [1.0, 3.0]),  # uneven weights: an index drawn uniformly shows
+    ([2.5, 2.5, 2.5], [0.5, 1.0, 1.5]),  # equal points: the noise is all the variance
 ]
 
 
@@ -69,12 +69,18 @@ def check_estimators(student: Session, reference: Session, rng: random.Random) -
     for points, weights in configurations:
         got = student.function("true_mean", points, weights, returns=FINITE_NUMBER)
         want = sum(x * p for x, p in zip(points, probabilities(weights)))
-        expect(close(got, want, FLOAT32_TOLERANCE), (
-            f"true_mean({points}, {weights}) returned {float(got):.10g}; it should be {want:.10g}, the sum of "
-            "x_i * p_i with p_i = weights[i] / sum(weights)"
-        ))
-    for name, outcomes in (("single_sample", single_outcomes), ("two_sample_mean", two_sample_outcomes),
-                           ("noisy_sample", noisy_outcomes)):
+        expect(
+            close(got, want, FLOAT32_TOLERANCE),
+            (
+                f"true_mean({points}, {weights}) returned {float(got):.10g}; it should be {want:.10g}, the sum of "
+                "x_i * p_i with p_i = weights[i] / sum(weights)"
+            ),
+        )
+    for name, outcomes in (
+        ("single_sample", single_outcomes),
+        ("two_sample_mean", two_sample_outcomes),
+        ("noisy_sample", noisy_outcomes),
+    ):
         check_same_seed(student, name, [LECTURE_POINTS, [0.1] * 4], rng)
         for points, weights in configurations:
             check_estimator(student, name, [points, weights], outcomes(points, weights), rng)
@@ -87,9 +93,9 @@ def check_estimators(student: Session, reference: Session, rng: random.Random) -
 # (second, variance); weights not normalised in sampling: 97 (first, mean); an index drawn
 # uniformly: inf (second, variance). Each missed with probability below Phi(-97) < 1e-2000.
 CONTROL_VARIATE_CONFIGURATIONS = [
-    (LECTURE_POINTS, [0.1] * 4, LECTURE_OFFSETS),                           # the lecture's: variance 37 -> 1
+    (LECTURE_POINTS, [0.1] * 4, LECTURE_OFFSETS),  # the lecture's: variance 37 -> 1
     (LECTURE_POINTS, [0.1, 0.4, 0.2, 0.3], [c + 10.0 for c in LECTURE_OFFSETS]),  # offsets of mean 10
-    (LECTURE_POINTS, [0.1] * 4, [c + 10.0 for c in LECTURE_OFFSETS]),      # mean 10, weights summing to 0.4
+    (LECTURE_POINTS, [0.1] * 4, [c + 10.0 for c in LECTURE_OFFSETS]),  # mean 10, weights summing to 0.4
 ]
 
 
@@ -103,5 +109,10 @@ def check_control_variate(student: Session, reference: Session, rng: random.Rand
     ]
     check_same_seed(student, "control_variate_sample", [LECTURE_POINTS, [0.1] * 4, [1.0, -2.0, 3.0, 0.0]], rng)
     for points, weights, offsets in configurations:
-        check_estimator(student, "control_variate_sample", [points, weights, offsets],
-                        control_variate_outcomes(points, weights, offsets), rng)
+        check_estimator(
+            student,
+            "control_variate_sample",
+            [points, weights, offsets],
+            control_variate_outcomes(points, weights, offsets),
+            rng,
+        )

@@ -29,8 +29,10 @@ from .common import Failed, describe_town, expect, simulate_remote, tram_action_
 # The course tram (walking costs 1, the tram 2) and a town where walking costs 2 and the
 # tram 0.5. pi*(1) is walk in the first (V*(1) = -4.222, riding first -5.444) and tram in
 # the second (V*(1) = -3.111, walking first -4.556): the course's pi* earns 1.44 less there.
-TOWNS = (FlakyTramMDP(num_locs=6, failure_prob=0.1),
-         FlakyTramMDP(num_locs=6, failure_prob=0.1, walk_cost=2.0, tram_cost=0.5))
+TOWNS = (
+    FlakyTramMDP(num_locs=6, failure_prob=0.1),
+    FlakyTramMDP(num_locs=6, failure_prob=0.1, walk_cost=2.0, tram_cost=0.5),
+)
 DECISIVE_STATE = 1
 LEARNING_TRIALS = 300
 LEARNING_RATE = 0.1
@@ -68,7 +70,8 @@ LEARNT = record({"late": FINITE_NUMBER, "probabilities": PROBABILITIES})
 
 # The reference runs its trials inside its own worker, in one request: the same calls in
 # the same order as the grader's simulation of a RemoteAgent, so the same numbers.
-REFERENCE_HELPERS = (f"""
+REFERENCE_HELPERS = (
+    f"""
 def _hidden_ps4_reference_learning(class_name, settings, walk_cost, tram_cost, simulation_seed):
     import statistics
     from rlcourse import FlakyTramMDP, simulate
@@ -77,7 +80,8 @@ def _hidden_ps4_reference_learning(class_name, settings, walk_cost, tram_cost, s
     run = simulate(town, agent, {LEARNING_TRIALS}, seed=simulation_seed, max_steps={MAX_STEPS})
     return dict(late=statistics.fmean(run.utilities[{LEARNING_TRIALS // 2}:]),
                 probabilities=agent.action_probabilities({DECISIVE_STATE}))
-""",)
+""",
+)
 
 
 def learning_run(session: Session, class_name: str, settings: dict, town: FlakyTramMDP, simulation_seed: int) -> dict:
@@ -85,8 +89,10 @@ def learning_run(session: Session, class_name: str, settings: dict, town: FlakyT
     the mean utility of the second half, and the agent's final pi(DECISIVE_STATE)."""
     agent = session.new(class_name, **settings)
     run = simulate_remote(agent, town, LEARNING_TRIALS, simulation_seed, max_steps=MAX_STEPS, what=class_name)
-    return dict(late=statistics.fmean(run.utilities[LEARNING_TRIALS // 2:]),
-                probabilities=agent.call("action_probabilities", DECISIVE_STATE, returns=PROBABILITIES))
+    return dict(
+        late=statistics.fmean(run.utilities[LEARNING_TRIALS // 2 :]),
+        probabilities=agent.call("action_probabilities", DECISIVE_STATE, returns=PROBABILITIES),
+    )
 
 
 def check_learning(student: Session, reference: Session, rng: random.Random) -> None:
@@ -100,24 +106,37 @@ def check_learning(student: Session, reference: Session, rng: random.Random) -> 
         for agent_seed, simulation_seed in attempts:
             try:
                 for town in TOWNS:
-                    check_town(class_name, town, *runs_in(student, reference, class_name, town, agent_seed,
-                                                            simulation_seed))
+                    check_town(
+                        class_name, town, *runs_in(student, reference, class_name, town, agent_seed, simulation_seed)
+                    )
                 break
             except Failed as failure:
                 failures.append(str(failure))
         else:
-            raise Failed(failures[0] + (f" (and in each of {ATTEMPTS - 1} more attempts with other seeds)"
-                                        if ATTEMPTS > 1 else ""))
+            raise Failed(
+                failures[0]
+                + (f" (and in each of {ATTEMPTS - 1} more attempts with other seeds)" if ATTEMPTS > 1 else "")
+            )
 
 
-def runs_in(student: Session, reference: Session, class_name: str, town: FlakyTramMDP, agent_seed: int,
-            simulation_seed: int) -> tuple[dict, dict]:
+def runs_in(
+    student: Session, reference: Session, class_name: str, town: FlakyTramMDP, agent_seed: int, simulation_seed: int
+) -> tuple[dict, dict]:
     """The student's and the reference's learning run in `town` with these seeds."""
-    settings = dict(actions=tram_action_table(town), states=town.states(), all_actions=["walk", "tram"],
-                    discount=1.0, learning_rate=LEARNING_RATE, value_learning_rate=LEARNING_RATE, seed=agent_seed)
+    settings = dict(
+        actions=tram_action_table(town),
+        states=town.states(),
+        all_actions=["walk", "tram"],
+        discount=1.0,
+        learning_rate=LEARNING_RATE,
+        value_learning_rate=LEARNING_RATE,
+        seed=agent_seed,
+    )
     arguments = (class_name, settings, town.walk_cost, town.tram_cost, simulation_seed)
-    theirs = reference.memo(("learning", class_name, agent_seed, *arguments[2:]), lambda: (
-        reference.function("_hidden_ps4_reference_learning", *arguments, returns=LEARNT)))
+    theirs = reference.memo(
+        ("learning", class_name, agent_seed, *arguments[2:]),
+        lambda: reference.function("_hidden_ps4_reference_learning", *arguments, returns=LEARNT),
+    )
     return learning_run(student, class_name, settings, town, simulation_seed), theirs
 
 
@@ -126,16 +145,23 @@ def check_town(class_name: str, town: FlakyTramMDP, mine: dict, theirs: dict) ->
     optimal = value_iteration(town)
     best = optimal.policy[DECISIVE_STATE]
     where = f"{class_name} with learning rates {LEARNING_RATE} in {describe_town(town)}"
-    expect(mine["late"] >= theirs["late"] - LEARNING_TOLERANCE, (
-        f"{where} earned a mean utility of {mine['late']:.3f} over trials {LEARNING_TRIALS // 2 + 1}-"
-        f"{LEARNING_TRIALS}; the reference earns {theirs['late']:.3f} (V*(1) = {optimal.values[1]:.3f}); more than "
-        f"{LEARNING_TOLERANCE} below it means the agent is not learning from the rewards it gets"
-    ))
+    expect(
+        mine["late"] >= theirs["late"] - LEARNING_TOLERANCE,
+        (
+            f"{where} earned a mean utility of {mine['late']:.3f} over trials {LEARNING_TRIALS // 2 + 1}-"
+            f"{LEARNING_TRIALS}; the reference earns {theirs['late']:.3f} (V*(1) = {optimal.values[1]:.3f}); more than "
+            f"{LEARNING_TOLERANCE} below it means the agent is not learning from the rewards it gets"
+        ),
+    )
     p = float(mine["probabilities"].get(best, 0.0))
-    expect(p > PROBABILITY_FLOOR, (
-        f"after {LEARNING_TRIALS} trials, {where} has pi({DECISIVE_STATE}) = {mine['probabilities']}: it gives "
-        f"{best!r}, the best action in state {DECISIVE_STATE} in this town, the probability {p:.3f}; a learning agent "
-        f"gives it more than {PROBABILITY_FLOOR} (the reference: "
-        f"{float(theirs['probabilities'].get(best, 0.0)):.3f}). Which action is best there depends on the fares, "
-        "which an agent only learns from its rewards"
-    ))
+    expect(
+        p > PROBABILITY_FLOOR,
+        (
+            f"after {LEARNING_TRIALS} trials, {where} has pi({DECISIVE_STATE}) = {mine['probabilities']}: it gives "
+            f"{best!r}, the best action in state {DECISIVE_STATE} in this town, the probability {p:.3f}; a learning "
+            "agent "
+            f"gives it more than {PROBABILITY_FLOOR} (the reference: "
+            f"{float(theirs['probabilities'].get(best, 0.0)):.3f}). Which action is best there depends on the fares, "
+            "which an agent only learns from its rewards"
+        ),
+    )

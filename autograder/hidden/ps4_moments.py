@@ -93,8 +93,10 @@ def describe_arguments(arguments) -> str:
 
 def draw(student: Session, name: str, arguments: list, count: int, seed: int) -> list:
     """`count` values of the estimator `name`, through the notebook's locked draw_samples."""
-    samples = Returns(f"{count} finite numbers: {name}({describe_arguments(arguments)}, rng) must return a "
-                      "finite number every time", list_of(count, FINITE_NUMBER).accepts)
+    samples = Returns(
+        f"{count} finite numbers: {name}({describe_arguments(arguments)}, rng) must return a finite number every time",
+        list_of(count, FINITE_NUMBER).accepts,
+    )
     return student.function("draw_samples", name, arguments, count, seed, returns=samples)
 
 
@@ -110,21 +112,30 @@ def check_estimator(student: Session, name: str, arguments: list, outcomes: Outc
     if exact_variance < 1e-12:  # every value is the mean, up to float32 rounding (a torch estimator's)
         other = next((v for v in values if abs(v - exact_mean) > 1e-5 * max(1.0, abs(exact_mean))), None)
         if other is not None:
-            raise Failed(f"{call} always equals {exact_mean:.6g} here (its variance is 0), but it returned "
-                         f"other values, for example {other:.6g}")
+            raise Failed(
+                f"{call} always equals {exact_mean:.6g} here (its variance is 0), but it returned "
+                f"other values, for example {other:.6g}"
+            )
         return
     mean_error = Z * math.sqrt(exact_variance / n)
-    expect(abs(mean - exact_mean) <= mean_error, (
-        f"{n} values of {call} have a mean of {mean:.4f}; the estimator's exact mean is {exact_mean:.4f} (the true "
-        f"mean of the points, since it must be unbiased), and a correct estimator lands within {mean_error:.4f} of it. "
-        "Is every index drawn with probability weights[i] / sum(weights)?"
-    ))
-    variance_error = Z * math.sqrt(max(outcomes.fourth() - exact_variance ** 2 * (n - 3) / (n - 1), 0.0) / n)
-    expect(abs(variance - exact_variance) <= variance_error, (
-        f"{n} values of {call} have a variance of {variance:.4f}; the estimator's exact variance is "
-        f"{exact_variance:.4f}, and a correct estimator lands within {variance_error:.4f} of it"
-        + (" (the noise must be standard normal: mean 0, variance 1)" if outcomes.noise else "")
-    ))
+    expect(
+        abs(mean - exact_mean) <= mean_error,
+        (
+            f"{n} values of {call} have a mean of {mean:.4f}; the estimator's exact mean is {exact_mean:.4f} (the true "
+            f"mean of the points, since it must be unbiased), and a correct estimator lands within {mean_error:.4f} "
+            "of it. "
+            "Is every index drawn with probability weights[i] / sum(weights)?"
+        ),
+    )
+    variance_error = Z * math.sqrt(max(outcomes.fourth() - exact_variance**2 * (n - 3) / (n - 1), 0.0) / n)
+    expect(
+        abs(variance - exact_variance) <= variance_error,
+        (
+            f"{n} values of {call} have a variance of {variance:.4f}; the estimator's exact variance is "
+            f"{exact_variance:.4f}, and a correct estimator lands within {variance_error:.4f} of it"
+            + (" (the noise must be standard normal: mean 0, variance 1)" if outcomes.noise else "")
+        ),
+    )
 
 
 def check_same_seed(student: Session, name: str, arguments: list, rng: random.Random) -> None:

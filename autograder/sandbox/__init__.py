@@ -36,5 +36,4 @@ from .uids import UID_RANGE, Uids
 from .worker import SetupReport, Worker
 from .zygotes import Zygotes
 
-__all__ = ["PRELOAD", "UID_RANGE", "Limits", "SetupReport", "Uids", "Worker", "Zygotes", "namespace_problem",
-           "on_cpus"]
+__all__ = ["PRELOAD", "UID_RANGE", "Limits", "SetupReport", "Uids", "Worker", "Zygotes", "namespace_problem", "on_cpus"]

@@ -39,14 +39,29 @@ GRADER_PACKAGE = "autograder"
 PT_INTERP = 3  # the ELF program header that names the dynamic loader
 DEVICES = ("/dev/null", "/dev/zero", "/dev/full", "/dev/random", "/dev/urandom")
 # The standard streams and descriptors, as a system's /dev has them (they lead into /proc/self).
-DEVICE_LINKS = {"/dev/fd": "/proc/self/fd", "/dev/stdin": "/proc/self/fd/0", "/dev/stdout": "/proc/self/fd/1",
-                "/dev/stderr": "/proc/self/fd/2"}
+DEVICE_LINKS = {
+    "/dev/fd": "/proc/self/fd",
+    "/dev/stdin": "/proc/self/fd/0",
+    "/dev/stdout": "/proc/self/fd/1",
+    "/dev/stderr": "/proc/self/fd/2",
+}
 # Programs (a student's subprocess, ctypes' library search), shared libraries (the
 # multiarch folders; the whole of /lib and /usr/lib on a system without them), the
 # loader's cache, locale data, time zones, and fonts (matplotlib's font list names
 # system fonts, which it opens when it draws text).
-SYSTEM_PATHS = ("/usr/bin", "/bin", "/lib64", "/usr/lib64", "/lib/{multiarch}", "/usr/lib/{multiarch}",
-                "/usr/lib/locale", "/etc/ld.so.cache", "/etc/localtime", "/usr/share/zoneinfo", "/usr/share/fonts")
+SYSTEM_PATHS = (
+    "/usr/bin",
+    "/bin",
+    "/lib64",
+    "/usr/lib64",
+    "/lib/{multiarch}",
+    "/usr/lib/{multiarch}",
+    "/usr/lib/locale",
+    "/etc/ld.so.cache",
+    "/etc/localtime",
+    "/usr/share/zoneinfo",
+    "/usr/share/fonts",
+)
 
 # Run by the worker's own interpreter, as the worker runs (-I): where its parts lie.
 PROBE = """
@@ -71,8 +86,9 @@ print(json.dumps({
 def interpreter(packages: tuple[str, ...]) -> dict:
     """What the worker's interpreter reports about itself, and where `packages` (top-level
     names) lie for it: asked once per set of packages, of `sys.executable -I`."""
-    done = subprocess.run([sys.executable, "-I", "-c", PROBE, *packages], capture_output=True, text=True,
-                          timeout=60, cwd="/")
+    done = subprocess.run(
+        [sys.executable, "-I", "-c", PROBE, *packages], capture_output=True, text=True, timeout=60, cwd="/"
+    )
     if done.returncode != 0:
         raise RuntimeError(f"the worker's interpreter could not describe itself: {done.stderr.strip()[-500:]}")
     return json.loads(done.stdout)
@@ -115,8 +131,12 @@ def worker_root(preload=(), protected=()) -> dict:
     binds, links = resolve(wanted)
     links = {**{link: target for link, target in links.items() if not within_any(link, binds)}, **DEVICE_LINKS}
     devices = [device for device in DEVICES if os.path.exists(device)]
-    return {"bind": binds, "links": sorted(map(list, links.items())), "devices": devices,
-            "mask": masks(binds, preload, protected)}
+    return {
+        "bind": binds,
+        "links": sorted(map(list, links.items())),
+        "devices": devices,
+        "mask": masks(binds, preload, protected),
+    }
 
 
 def masks(binds, preload, protected) -> list[str]:
@@ -138,7 +158,7 @@ def elf_interpreter(executable: str) -> str | None:
         if header[:4] != b"\x7fELF" or header[4] != 2:
             return None
         order = "<" if header[5] == 1 else ">"
-        table, = struct.unpack_from(order + "Q", header, 32)  # e_phoff: where the program headers lie
+        (table,) = struct.unpack_from(order + "Q", header, 32)  # e_phoff: where the program headers lie
         entry_size, entries = struct.unpack_from(order + "HH", header, 54)  # e_phentsize, e_phnum
         for index in range(entries):
             file.seek(table + index * entry_size)
@@ -190,9 +210,12 @@ def etc_files(uid: int | None, home: str) -> dict[str, str]:
     users = [("root", 0, "/root"), ("nobody", 65534, "/nonexistent")]
     if uid not in (None, 0, 65534):
         users.insert(1, ("student", uid, home))
-    return {"/etc/passwd": "".join(f"{name}:x:{number}:{number}:{name}:{folder}:/usr/sbin/nologin\n"
-                                   for name, number, folder in users),
-            "/etc/group": "".join(f"{name}:x:{number}:\n" for name, number, _ in users)}
+    return {
+        "/etc/passwd": "".join(
+            f"{name}:x:{number}:{number}:{name}:{folder}:/usr/sbin/nologin\n" for name, number, folder in users
+        ),
+        "/etc/group": "".join(f"{name}:x:{number}:\n" for name, number, _ in users),
+    }
 
 
 def describe_root(hello: dict) -> str:

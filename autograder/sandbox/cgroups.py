@@ -243,6 +243,7 @@ def create(memory_bytes: int, processes: int, cpu: int | None = None) -> Group |
 
 def _limit(group: Group, found: Support, name: str, memory_bytes: int, processes: int, cpu: int | None) -> None:
     """Write the limits into a fresh group's files."""
+
     def folder(controller):
         return os.path.join(found.bases[controller], name)
 

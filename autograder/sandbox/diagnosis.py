@@ -31,25 +31,43 @@ def death(report: dict, limits: Limits, oom_kills: int | None = None, *, origin:
     if isinstance(number, int):
         name = _signal_name(number)
         if number == signal.SIGXCPU or number == signal.SIGKILL and cpu >= limits.cpu_seconds - 1:
-            return WorkerDied(f"the worker used up its CPU time ({limits.cpu_seconds} s) and was killed ({name})",
-                              signal=number, origin=origin)
+            return WorkerDied(
+                f"the worker used up its CPU time ({limits.cpu_seconds} s) and was killed ({name})",
+                signal=number,
+                origin=origin,
+            )
         if number == signal.SIGKILL and oom_kills:
-            return WorkerDied(f"the worker's processes together ran out of memory ({size(limits.memory_bytes)} "
-                              f"for the whole worker) and the kernel killed it ({name})", "memory", signal=number,
-                              origin=origin)
-        if number in (signal.SIGKILL, signal.SIGABRT, signal.SIGSEGV, signal.SIGBUS) and oom_kills is None \
-                and rss >= limits.memory_bytes // 2:
-            return WorkerDied(f"the worker ran out of memory and was killed ({name}; peak "
-                              f"{rss / MiB:.0f} MiB of {limits.memory_bytes / MiB:.0f} MiB)", "memory", signal=number,
-                              origin=origin)
+            return WorkerDied(
+                f"the worker's processes together ran out of memory ({size(limits.memory_bytes)} "
+                f"for the whole worker) and the kernel killed it ({name})",
+                "memory",
+                signal=number,
+                origin=origin,
+            )
+        if (
+            number in (signal.SIGKILL, signal.SIGABRT, signal.SIGSEGV, signal.SIGBUS)
+            and oom_kills is None
+            and rss >= limits.memory_bytes // 2
+        ):
+            return WorkerDied(
+                f"the worker ran out of memory and was killed ({name}; peak "
+                f"{rss / MiB:.0f} MiB of {limits.memory_bytes / MiB:.0f} MiB)",
+                "memory",
+                signal=number,
+                origin=origin,
+            )
         return WorkerDied(f"the worker was killed by signal {name}", signal=number, origin=origin)
     code = report.get("exit_code")
     if code == WORKER_CRASHED:
-        return WorkerDied(f"the worker's own code failed (exit status {code}); see its output", exit_code=code,
-                          origin=origin)
+        return WorkerDied(
+            f"the worker's own code failed (exit status {code}); see its output", exit_code=code, origin=origin
+        )
     if isinstance(code, int):
-        return WorkerDied(f"the student's code ended the worker process (exit status {code}, as with os._exit)",
-                          exit_code=code, origin=origin)
+        return WorkerDied(
+            f"the student's code ended the worker process (exit status {code}, as with os._exit)",
+            exit_code=code,
+            origin=origin,
+        )
     return WorkerDied("the worker ended unexpectedly", origin=origin)
 
 
@@ -68,8 +86,14 @@ def size(nbytes: int) -> str:
     return f"{nbytes} bytes"
 
 
-def describe_isolation(hello: dict, problem: str | None, limits: Limits, *, group: cgroups.Group | None = None,
-                       group_problem: str | None = None) -> str:
+def describe_isolation(
+    hello: dict,
+    problem: str | None,
+    limits: Limits,
+    *,
+    group: cgroups.Group | None = None,
+    group_problem: str | None = None,
+) -> str:
     """What was in force, from the worker's own report: namespaces, uid, hidden paths, limits.
 
     group: the worker's control groups (None: the limits are rlimits only, for `group_problem`).
@@ -80,10 +104,13 @@ def describe_isolation(hello: dict, problem: str | None, limits: Limits, *, grou
     else:
         parts.append(f"NO namespaces ({problem}): protected folders are readable, network is open")
     uid = hello.get("uid")
-    parts.append(f"uid {uid}" + (" (root!)" if uid == 0 else "") +
-                 ("; no capabilities" if hello.get("capabilities") == 0 else "") +
-                 ("; no_new_privs" if hello.get("no_new_privs") else "") +
-                 (f"; seccomp: {hello['seccomp']}" if hello.get("seccomp") else "; NO seccomp filter"))
+    parts.append(
+        f"uid {uid}"
+        + (" (root!)" if uid == 0 else "")
+        + ("; no capabilities" if hello.get("capabilities") == 0 else "")
+        + ("; no_new_privs" if hello.get("no_new_privs") else "")
+        + (f"; seccomp: {hello['seccomp']}" if hello.get("seccomp") else "; NO seccomp filter")
+    )
     if hello.get("namespaces"):
         parts.append(allowlist.describe_root(hello))
     parts.append(_describe_limits(hello, limits, group, group_problem))
@@ -94,10 +121,15 @@ def _describe_limits(hello: dict, limits: Limits, group: cgroups.Group | None, g
     """The "limits:" part of the isolation line: the cgroup's (for the worker as a whole),
     or "rlimits only" and why, then each process's as the worker read them back."""
     rlimits = hello.get("limits", {})  # as the worker read them back with getrlimit
-    per_process = ", ".join([
-        f"cpu {rlimits.get('RLIMIT_CPU')} s", f"file size {size(rlimits.get('RLIMIT_FSIZE', 0))}",
-        f"processes {rlimits.get('RLIMIT_NPROC')} of its uid", f"open files {rlimits.get('RLIMIT_NOFILE')}",
-        f"output {size(limits.output_bytes)}"])
+    per_process = ", ".join(
+        [
+            f"cpu {rlimits.get('RLIMIT_CPU')} s",
+            f"file size {size(rlimits.get('RLIMIT_FSIZE', 0))}",
+            f"processes {rlimits.get('RLIMIT_NPROC')} of its uid",
+            f"open files {rlimits.get('RLIMIT_NOFILE')}",
+            f"output {size(limits.output_bytes)}",
+        ]
+    )
     address_space = size(rlimits.get("RLIMIT_AS", 0))
     if group is None:
         return f"limits: rlimits only ({group_problem}): memory {address_space} per process, {per_process}"

@@ -66,8 +66,11 @@ class Exchange:
         if self._closed:
             raise WorkerDied(f"the {self.name} worker was closed", origin=self.origin)
         if self._ended is not None:
-            raise WorkerDied(f"the {self.name} worker is no longer running ({self._ended.message})",
-                             self._ended.status if isinstance(self._ended, WorkerDied) else "error", origin=self.origin)
+            raise WorkerDied(
+                f"the {self.name} worker is no longer running ({self._ended.message})",
+                self._ended.status if isinstance(self._ended, WorkerDied) else "error",
+                origin=self.origin,
+            )
         if self._process is None:
             raise SandboxError("the worker was not started")
 
@@ -80,7 +83,7 @@ class Exchange:
                 raise self._timed_out(what, timeout)
             select.select([], [fd], [], left)
             try:
-                line = line[os.write(fd, line):]
+                line = line[os.write(fd, line) :]
             except BlockingIOError:
                 continue
             except BrokenPipeError:
@@ -148,14 +151,18 @@ class Exchange:
         self._process.kill()
 
     def _timed_out(self, what, timeout) -> WorkerTimeout:
-        error = WorkerTimeout(f"{what} did not finish within {timeout:g} s, so the worker was stopped",
-                              origin=self.origin)
+        error = WorkerTimeout(
+            f"{what} did not finish within {timeout:g} s, so the worker was stopped", origin=self.origin
+        )
         self._stop(error)
         return error
 
     def _malformed(self, detail) -> ProtocolError:
-        error = ProtocolError(f"the worker's reply was malformed ({detail[:200]}); "
-                              "the student's code may have written on the grader's pipe", origin=self.origin)
+        error = ProtocolError(
+            f"the worker's reply was malformed ({detail[:200]}); "
+            "the student's code may have written on the grader's pipe",
+            origin=self.origin,
+        )
         self._stop(error)
         return error
 
@@ -167,8 +174,9 @@ class Exchange:
             if self._closed:
                 error = WorkerDied(f"the {self.name} worker was closed while it was answering", origin=self.origin)
         except subprocess.TimeoutExpired:  # still running: the student's code closed the grader's pipe
-            error = WorkerDied("the worker stopped answering: its end of the grader's pipe was closed",
-                               origin=self.origin)
+            error = WorkerDied(
+                "the worker stopped answering: its end of the grader's pipe was closed", origin=self.origin
+            )
         self._stop(error)
         return error
 

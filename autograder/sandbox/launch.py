@@ -10,9 +10,18 @@ from . import allowlist, cgroups
 from .limits import CLEAN_ENVIRONMENT, Limits
 
 
-def worker_config(*, limits: Limits, isolate: bool, uid: int | None, protected_paths: list[str],
-                  preload: tuple[str, ...], seed: int, cpu: int | None, workdir: str,
-                  group: cgroups.Group | None = None) -> dict:
+def worker_config(
+    *,
+    limits: Limits,
+    isolate: bool,
+    uid: int | None,
+    protected_paths: list[str],
+    preload: tuple[str, ...],
+    seed: int,
+    cpu: int | None,
+    workdir: str,
+    group: cgroups.Group | None = None,
+) -> dict:
     """What the worker's `run` (sandbox_worker.worker) needs to know.
 
     isolate: whether the worker gets namespaces of its own (and so a root built from the allowlist).
@@ -20,15 +29,18 @@ def worker_config(*, limits: Limits, isolate: bool, uid: int | None, protected_p
     return {
         "cgroup": list(group.folders) if group is not None else [],
         "isolate": isolate,
-        "uid": uid, "gid": uid,
-        "root": None if not isolate else {
-            **allowlist.worker_root(preload, tuple(protected_paths)),
-            "files": allowlist.etc_files(uid, workdir)},
+        "uid": uid,
+        "gid": uid,
+        "root": None
+        if not isolate
+        else {**allowlist.worker_root(preload, tuple(protected_paths)), "files": allowlist.etc_files(uid, workdir)},
         "hide": protected_paths,
         "workdir": workdir,
         "folder_bytes": limits.folder_bytes,
-        "limits": {field: getattr(limits, field) for field in
-                   ("memory_bytes", "cpu_seconds", "file_bytes", "processes", "open_files", "output_bytes")},
+        "limits": {
+            field: getattr(limits, field)
+            for field in ("memory_bytes", "cpu_seconds", "file_bytes", "processes", "open_files", "output_bytes")
+        },
         "preload": list(preload),
         "seed": seed,
         "cpu": cpu,
@@ -45,8 +57,10 @@ def pipes() -> tuple[dict[str, int], dict[str, int]]:
     requests_r, requests_w = os.pipe()
     replies_r, replies_w = os.pipe()
     status_r, status_w = os.pipe()
-    return ({"requests": requests_w, "replies": replies_r, "status": status_r},
-            {"requests": requests_r, "replies": replies_w, "status": status_w})
+    return (
+        {"requests": requests_w, "replies": replies_r, "status": status_r},
+        {"requests": requests_r, "replies": replies_w, "status": status_w},
+    )
 
 
 def check_file(name, data) -> None:

@@ -11,8 +11,15 @@ KiB, MiB, GiB = 1024, 1024**2, 1024**3
 PRELOAD = TORCH_PRELOAD  # unless told otherwise (see config.WORKER_PRELOAD)
 SAFE_PATH = "/usr/local/bin:/usr/bin:/bin"
 # Nothing of the grader's environment reaches a worker; the numeric libraries get one thread.
-CLEAN_ENVIRONMENT = {"PATH": SAFE_PATH, "LANG": "C.UTF-8", "LC_ALL": "C.UTF-8", "OMP_NUM_THREADS": "1",
-                     "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+CLEAN_ENVIRONMENT = {
+    "PATH": SAFE_PATH,
+    "LANG": "C.UTF-8",
+    "LC_ALL": "C.UTF-8",
+    "OMP_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MPLBACKEND": "Agg",
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,4 +49,3 @@ class Limits:
     """Wall-clock time for starting the worker and running the program's cells."""
     folder_bytes: int = 64 * MiB
     """Size of the worker's private /tmp (its working folder lives there)."""
-

@@ -18,8 +18,18 @@ def default_protected_paths() -> list[Path]:
     The worker's root holds only the allowlist, so these do not exist inside anyway; they are
     an extra check: one that lies inside a bound folder is covered there, and the worker
     reports each of them as hidden only after it has looked (see describe_isolation)."""
-    return [SOLUTIONS_DIR, AUTOGRADER_DIR, REPO_ROOT / "tests", REPO_ROOT / "benchmarks", REPO_ROOT / ".git",
-            COURSE_DIR, Path("/home"), Path("/root"), Path.home(), Path("/run")]
+    return [
+        SOLUTIONS_DIR,
+        AUTOGRADER_DIR,
+        REPO_ROOT / "tests",
+        REPO_ROOT / "benchmarks",
+        REPO_ROOT / ".git",
+        COURSE_DIR,
+        Path("/home"),
+        Path("/root"),
+        Path.home(),
+        Path("/run"),
+    ]
 
 
 @functools.cache
@@ -27,8 +37,7 @@ def needed_paths(preload=PRELOAD) -> tuple[str, ...]:
     """The real paths the worker's Python needs: interpreter, libpython, standard library,
     virtualenv, site-packages, the preloaded packages and rlcourse (allowlist.python_paths).
     (Found once per set of libraries: every worker of a run asks for the same.)"""
-    return tuple(sorted({os.path.realpath(path) for path in allowlist.python_paths(preload)
-                         if os.path.exists(path)}))
+    return tuple(sorted({os.path.realpath(path) for path in allowlist.python_paths(preload) if os.path.exists(path)}))
 
 
 def closed_to_others(paths) -> list[str]:

@@ -68,8 +68,18 @@ class Worker(Exchange):
         every error it raises (see errors.WorkerError).
     """
 
-    def __init__(self, limits: Limits = Limits(), *, zygotes: Zygotes, protected_paths=(), seed: int = 0,
-                 name: str = "student", preload=PRELOAD, cpu: int | None = None, origin: str = "student"):
+    def __init__(
+        self,
+        limits: Limits = Limits(),
+        *,
+        zygotes: Zygotes,
+        protected_paths=(),
+        seed: int = 0,
+        name: str = "student",
+        preload=PRELOAD,
+        cpu: int | None = None,
+        origin: str = "student",
+    ):
         if not re.fullmatch(r"[A-Za-z0-9_-]+", name):
             raise ValueError(f"a worker name is letters, digits, - and _ only, not {name!r}")
         if origin not in ("student", "reference"):
@@ -151,8 +161,11 @@ class Worker(Exchange):
             group = cgroups.create(self.limits.memory_bytes, self.limits.processes, cpu)
         except OSError as error:
             self._group_problem = f"the kernel refused the worker's cgroup: {error.strerror or error}"
-            warnings.warn(f"the {self.name} worker has per-process limits only ({self._group_problem})",
-                          SandboxWarning, stacklevel=3)
+            warnings.warn(
+                f"the {self.name} worker has per-process limits only ({self._group_problem})",
+                SandboxWarning,
+                stacklevel=3,
+            )
             return None
         return group
 
@@ -160,16 +173,30 @@ class Worker(Exchange):
         """Never degrade silently: say what is missing, in a warning and later in `isolation`."""
         closed = closed_to_others(needed_paths(self.preload)) if self.uid is not None else []
         if closed:
-            self._namespace_problem += (f"; {closed[0]} is closed to other users, so modules not imported "
-                                        "before the uid changes will fail to import")
-        warnings.warn(f"the {self.name} worker runs WITHOUT namespaces ({self._namespace_problem}): "
-                      "resource limits only, the protected folders are not hidden", SandboxWarning, stacklevel=3)
+            self._namespace_problem += (
+                f"; {closed[0]} is closed to other users, so modules not imported "
+                "before the uid changes will fail to import"
+            )
+        warnings.warn(
+            f"the {self.name} worker runs WITHOUT namespaces ({self._namespace_problem}): "
+            "resource limits only, the protected folders are not hidden",
+            SandboxWarning,
+            stacklevel=3,
+        )
 
     def _config(self, workdir, group: cgroups.Group | None = None) -> dict:
         """What the worker's `run` needs to know (see launch.worker_config)."""
-        return worker_config(limits=self.limits, isolate=self._namespace_problem is None, uid=self.uid,
-                             protected_paths=self.protected_paths, preload=self.preload, seed=self.seed,
-                             cpu=self.cpu, workdir=workdir, group=group)
+        return worker_config(
+            limits=self.limits,
+            isolate=self._namespace_problem is None,
+            uid=self.uid,
+            protected_paths=self.protected_paths,
+            preload=self.preload,
+            seed=self.seed,
+            cpu=self.cpu,
+            workdir=workdir,
+            group=group,
+        )
 
     def _environment(self, workdir) -> dict[str, str]:
         """A clean environment: nothing of the grader's, one thread for the numeric libraries."""
@@ -203,21 +230,33 @@ class Worker(Exchange):
             self._await_hello(deadline)
             for name, data in files.items():
                 self._put_file(name, data, deadline)
-            result = self._exchange({"op": "program", "cells": list(cells)}, deadline,
-                                    "running the notebook's cells", self.limits.setup_seconds)
+            result = self._exchange(
+                {"op": "program", "cells": list(cells)},
+                deadline,
+                "running the notebook's cells",
+                self.limits.setup_seconds,
+            )
         errors = error_reports.cell_errors(result, len(cells))
         if errors is None:
             raise self._malformed("the program's report is malformed")
         self._program_ran = True
-        return SetupReport(cell_errors=errors, output=self.output(),
-                           seconds=time.monotonic() - began, start_seconds=self.start_seconds or 0.0)
+        return SetupReport(
+            cell_errors=errors,
+            output=self.output(),
+            seconds=time.monotonic() - began,
+            start_seconds=self.start_seconds or 0.0,
+        )
 
     def _put_file(self, name, data, deadline) -> None:
         """Send one file in pieces, so a notebook of any size stays under the message cap."""
-        pieces = [data[at:at + FILE_CHUNK_BYTES] for at in range(0, len(data), FILE_CHUNK_BYTES)] or [b""]
+        pieces = [data[at : at + FILE_CHUNK_BYTES] for at in range(0, len(data), FILE_CHUNK_BYTES)] or [b""]
         for index, piece in enumerate(pieces):
-            self._exchange({"op": "file", "name": name, "data": piece, "append": index > 0}, deadline,
-                           f"copying {name} into the worker", self.limits.setup_seconds)
+            self._exchange(
+                {"op": "file", "name": name, "data": piece, "append": index > 0},
+                deadline,
+                f"copying {name} into the worker",
+                self.limits.setup_seconds,
+            )
 
     def _await_hello(self, deadline) -> None:
         if self._hello is not None:
@@ -225,8 +264,9 @@ class Worker(Exchange):
         try:
             message = self._receive(deadline, "starting the worker", self.limits.setup_seconds)
         except WorkerError as error:
-            raise SandboxError(f"the {self.name} worker did not start: {error.message}\n{self.output()[-2000:]}") \
-                from None
+            raise SandboxError(
+                f"the {self.name} worker did not start: {error.message}\n{self.output()[-2000:]}"
+            ) from None
         hello = message.get("hello") if isinstance(message, dict) else None
         if not isinstance(hello, dict) or "problem" in hello:
             self._stop(SandboxError("no hello"))
@@ -236,8 +276,9 @@ class Worker(Exchange):
         self.start_seconds = time.monotonic() - self._started_at
         if self._process.namespaces:
             self._process.find_init()
-        self.isolation = describe_isolation(hello, self._namespace_problem, self.limits,
-                                            group=self._process.group, group_problem=self._group_problem)
+        self.isolation = describe_isolation(
+            hello, self._namespace_problem, self.limits, group=self._process.group, group_problem=self._group_problem
+        )
         if self.uid is not None and hello.get("uid") != self.uid:
             self._stop(SandboxError("wrong uid"))
             raise SandboxError(f"the worker runs as uid {hello.get('uid')}, not {self.uid}")
@@ -245,8 +286,12 @@ class Worker(Exchange):
     @property
     def alive(self) -> bool:
         """Whether the worker is running and answering."""
-        return (self._process is not None and not self._closed and self._ended is None
-                and self._process.popen.poll() is None)
+        return (
+            self._process is not None
+            and not self._closed
+            and self._ended is None
+            and self._process.popen.poll() is None
+        )
 
     def close(self) -> None:
         """Kill the worker and everything it started; free its uid. Safe to call twice.

@@ -82,8 +82,12 @@ class Zygote:
         try:
             self.popen = subprocess.Popen(
                 [sys.executable, "-I", "-B", "-m", "sandbox_worker", "--zygote", json.dumps(settings)],
-                stdin=subprocess.DEVNULL, pass_fds=theirs, cwd="/", start_new_session=True,
-                env={**CLEAN_ENVIRONMENT, "HOME": self.home, "TMPDIR": self.home})
+                stdin=subprocess.DEVNULL,
+                pass_fds=theirs,
+                cwd="/",
+                start_new_session=True,
+                env={**CLEAN_ENVIRONMENT, "HOME": self.home, "TMPDIR": self.home},
+            )
         finally:
             for _, far in pairs:
                 far.close()
@@ -102,8 +106,9 @@ class Zygote:
         message = json.dumps({"config": config, "environment": environment}).encode()
         with self.lock:
             try:
-                socket.send_fds(self.socket, [message], [fds[name] for name in ("requests", "replies", "status",
-                                                                                  "output")])
+                socket.send_fds(
+                    self.socket, [message], [fds[name] for name in ("requests", "replies", "status", "output")]
+                )
                 answer, pidfds, _, _ = socket.recv_fds(self.socket, 4096, 1)
             except OSError as error:
                 raise SandboxError(f"the worker factory (zygote) did not answer: {error}") from None
@@ -146,7 +151,6 @@ class Zygote:
         if self.starter == os.getpid():
             self.popen.wait()
             shutil.rmtree(self.home, ignore_errors=True)
-
 
 
 class Zygotes:
