@@ -1,5 +1,7 @@
-"""Grade one submission: run its code in a sandboxed worker, run each hidden part
-against it and the reference, and turn whatever happens into a per-part verdict.
+"""Grade one submission: its code in a sandboxed worker, each hidden part, one verdict per part.
+
+The grader runs each hidden part against the submission's worker and the reference's, and
+turns whatever happens into a per-part verdict.
 
 Nothing the student's code does can reach a verdict: scores are decided here, in
 the grader's process, from plain data the worker sends back.

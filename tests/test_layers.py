@@ -153,6 +153,15 @@ def test_a_module_is_at_most_400_lines_and_says_its_job_first(name):
     source = MODULES[name].read_text()
     assert source.count("\n") <= 400, f"{name} has {source.count(chr(10))} lines"
     docstring = ast.get_docstring(ast.parse(source))
-    if MODULES[name].name == "__init__.py" and not source.strip():
-        return
-    assert docstring and docstring.splitlines()[0].strip(), f"{name} has no docstring"
+    assert docstring, f"{name} has no docstring"
+    first = docstring.splitlines()[0]
+    assert first.endswith((".", ".)")), f"{name}'s docstring does not say its job on its first line: {first!r}"
+
+
+def test_the_readme_lists_every_module():
+    """autograder/README.md's layout names every module, so it is the whole map of the grader."""
+    readme = (REPO / "autograder" / "README.md").read_text()
+    for name, path in MODULES.items():
+        shown = str(path.relative_to(REPO))
+        shown = shown.removeprefix("autograder/")
+        assert f"  {shown} " in readme, f"{name} is not in autograder/README.md's layout"

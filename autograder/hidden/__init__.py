@@ -1,0 +1,1 @@
+"""The hidden tests: one module per assignment (its `PARTS`), and the helper modules they share."""

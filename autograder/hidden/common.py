@@ -1,5 +1,7 @@
-"""What every assignment's hidden tests share: the part registry, failures,
-bounds for sampled frequencies, scripted rollouts on the flaky tram."""
+"""What every assignment's hidden tests share: parts, failures, frequency bounds, scripted rollouts.
+
+The part registry, the failures a check raises, the bounds for sampled frequencies, and
+scripted rollouts on the flaky tram."""
 
 from __future__ import annotations
 

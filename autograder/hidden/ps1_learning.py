@@ -1,5 +1,6 @@
-"""ps1's learning part: each agent in two towns whose best policies differ, against the
-reference (which runs its trials inside its own worker, REFERENCE_HELPERS)."""
+"""ps1's learning part: each agent in two towns whose best policies differ, against the reference.
+
+The reference runs its trials inside its own worker (REFERENCE_HELPERS)."""
 
 from __future__ import annotations
 

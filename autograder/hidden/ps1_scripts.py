@@ -1,5 +1,6 @@
-"""Scripted feedback for ps1's hidden tests, the updates the spec prescribes for it, and
-the agents' Q tables read and written through their methods.
+"""ps1's scripted feedback, the updates the spec prescribes for it, and the agents' Q tables.
+
+The Q tables are read and written through the agents' own methods.
 
 The scripts run in towns the agents cannot know in advance: trams with more locations
 than the course tram (an odd number of them, so every rollout ends by walking from a

@@ -1,5 +1,6 @@
-"""Hidden tests of ps2_function_approximation: Q-learning with a linear Q_theta over
-one-hot features, in torch.
+"""Hidden tests of ps2_function_approximation: Q-learning with a linear Q_theta, in torch.
+
+Q_theta is linear in one-hot features of (state, action).
 
 Every part judges behaviour, never one implementation:
 - `epsilon_greedy`: the greedy policy `pi` and the frequencies of `get_action` against

@@ -1,6 +1,7 @@
-"""What the hidden tests of ps2_function_approximation know of the model they test: the
-feature layout of a town, the parameters as they travel, the semi-gradient step worked
-out from them, and what counts as an action's name.
+"""What ps2's hidden tests know of the model they test: features, parameters, the step.
+
+The feature layout of a town, the parameters as they travel, the semi-gradient step
+worked out from them, and what counts as an action's name.
 
 The agent is built for a town it is told about (its valid actions, its number of
 locations), never for the notebook's own `mdp`: the towns here have more locations than

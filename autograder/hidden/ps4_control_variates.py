@@ -1,5 +1,7 @@
-"""Hidden tests of ps4_control_variates: estimators of a mean, a softmax policy,
-REINFORCE with rewards-to-go and a learned baseline, and a one-step actor-critic.
+"""Hidden tests of ps4_control_variates: estimators, a softmax policy, REINFORCE, actor-critic.
+
+Estimators of a mean, a softmax policy, REINFORCE with rewards-to-go and a learned
+baseline, and a one-step actor-critic.
 
 Every part judges behaviour, never one implementation:
 - `estimators`, `control_variate` (ps4_estimators.py): the exact mean, and the sample mean and sample
