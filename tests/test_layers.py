@@ -165,3 +165,38 @@ def test_the_readme_lists_every_module():
         shown = str(path.relative_to(REPO))
         shown = shown.removeprefix("autograder/")
         assert f"  {shown} " in readme, f"{name} is not in autograder/README.md's layout"
+
+
+STATEFUL_CALLS = {"dict", "list", "set", "Lock", "RLock", "count", "defaultdict", "WeakValueDictionary", "WeakSet"}
+
+
+def module_state(path: Path) -> list[str]:
+    """What a module keeps as state of its own: a module-level name bound to an empty
+    container, a lock or a counter, and every `global` statement."""
+    tree = ast.parse(path.read_text())
+    found = []
+    for node in tree.body:
+        value = node.value if isinstance(node, (ast.Assign, ast.AnnAssign)) else None
+        empty = isinstance(value, (ast.Dict, ast.List, ast.Set)) and not getattr(
+            value, "keys", getattr(value, "elts", None)
+        )
+        call = (
+            isinstance(value, ast.Call)
+            and getattr(value.func, "attr", getattr(value.func, "id", None)) in STATEFUL_CALLS
+        )
+        if empty or call:
+            found.append(f"line {node.lineno}: {ast.unparse(node)[:60]}")
+    found += [
+        f"line {node.lineno}: global {', '.join(node.names)}" for node in ast.walk(tree) if isinstance(node, ast.Global)
+    ]
+    return found
+
+
+SANDBOX = sorted(name for name in MODULES if name.startswith(("autograder.sandbox", "sandbox_worker")))
+
+
+@pytest.mark.parametrize("name", SANDBOX)
+def test_the_sandbox_keeps_no_state_in_module_globals(name):
+    """The sandbox's state (zygotes, uids, workers) lives in objects passed to whoever needs
+    it; no module of autograder.sandbox or sandbox_worker keeps any of its own."""
+    assert not module_state(MODULES[name]), f"{name} keeps state: {module_state(MODULES[name])}"

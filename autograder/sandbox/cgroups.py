@@ -27,12 +27,11 @@ from __future__ import annotations
 import dataclasses
 import errno
 import functools
-import itertools
 import os
+import secrets
 import time
 
-PREFIX = "autograder-"  # every group this module makes is named PREFIX + grader pid + number
-_numbers = itertools.count()
+PREFIX = "autograder-"  # every group this module makes is named PREFIX + grader pid + a random suffix
 
 
 @dataclasses.dataclass(frozen=True)
@@ -225,7 +224,7 @@ def create(memory_bytes: int, processes: int, cpu: int | None = None) -> Group |
     found = support()
     if found is None:
         return None
-    name = f"{PREFIX}{os.getpid()}-{next(_numbers)}"
+    name = f"{PREFIX}{os.getpid()}-{secrets.token_hex(8)}"  # unique without a counter to keep
     controllers = ["memory", "pids"] + (["cpuset"] if cpu is not None and "cpuset" in found.bases else [])
     folders = list(dict.fromkeys(os.path.join(found.bases[controller], name) for controller in controllers))
     group = Group(found.version, tuple(folders), os.path.join(found.bases["memory"], name), "cpuset" in controllers)
