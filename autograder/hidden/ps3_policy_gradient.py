@@ -162,8 +162,8 @@ def check_policy(student: Session, reference: Session, rng: random.Random) -> No
 
 def describe_weights(mdp, all_actions, weight) -> str:
     parts = [
-        f"theta[{a}, {s}] = {weight[i][j]:g}"
-        for i, a in enumerate(all_actions)
+        f"theta[{a}, {s}] = {row[j]:g}"
+        for a, row in zip(all_actions, weight)
         for j, s in enumerate(mdp.states())
         if not mdp.is_end(s)
     ]
