@@ -5,6 +5,7 @@ loop, dynamic programming for reference answers) and small helpers (features,
 plots). The learning algorithms are what the exercises ask you to write.
 """
 
+from .corridor import ShortCorridorMDP
 from .dynamic_programming import Values, greedy_policy, policy_evaluation, q_value, value_iteration
 from .mdp import MDP, FlakyTramMDP, Step
 from .rl import FixedPolicy, RandomPolicy, RLAlgorithm
@@ -13,6 +14,7 @@ from .simulate import Simulation, Transition, simulate
 __all__ = [
     "MDP",
     "FlakyTramMDP",
+    "ShortCorridorMDP",
     "Step",
     "Values",
     "value_iteration",

@@ -4,8 +4,11 @@ Both return a `Values`: the value of every state and the policy that is greedy
 with respect to those values. They need `mdp.states()`, so they only work for
 finite MDPs.
 
-    V^pi(s) = sum_{s'} T(s, pi(s), s') [R(s, pi(s), s') + gamma V^pi(s')]
+    V^pi(s) = sum_a pi(a | s) sum_{s'} T(s, a, s') [R(s, a, s') + gamma V^pi(s')]
     V*(s)   = max_a sum_{s'} T(s, a, s') [R(s, a, s') + gamma V*(s')]
+
+A deterministic policy gives one action a state (pi(a | s) is 1 for it); a stochastic
+one gives a probability to each valid action.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ import numpy as np
 
 from .mdp import MDP, Action, State
 
-Policy = Callable[[State], Action]
+Policy = Callable[[State], Action | Mapping[Action, float]]
 
 
 class Values(NamedTuple):
@@ -82,9 +85,12 @@ def policy_evaluation(mdp: MDP, pi: Policy | Mapping[State, Action]) -> Values:
     return V^pi and the policy that is greedy with respect to it (one step of
     policy improvement).
 
-    `pi` is a function from state to action or a dict {state: action}. Raises
-    ValueError if pi picks an action that is not valid, or if under pi some state
-    never reaches an end state (the expected utility is then not finite).
+    `pi` is a function from state to action or a dict {state: action}; for a
+    stochastic policy, a function from state to a dict {action: probability} over
+    valid actions (probabilities that are not negative and sum to 1). Raises
+    ValueError if pi picks an action that is not valid, gives probabilities that are
+    not a distribution, or if under pi some state never reaches an end state (the
+    expected utility is then not finite).
     """
     if isinstance(pi, Mapping):
         missing = [s for s in mdp.states() if not mdp.is_end(s) and s not in pi]
@@ -101,12 +107,22 @@ def policy_evaluation(mdp: MDP, pi: Policy | Mapping[State, Action]) -> Values:
     for state in states:
         if mdp.is_end(state):
             continue
-        for step in mdp.successors(state, choose(state)):
-            transition[index[state], index[step.state]] += step.prob
-            expected_reward[index[state]] += step.prob * step.reward
+        for action, weight in _distribution(choose(state), state).items():
+            for step in mdp.successors(state, action):
+                transition[index[state], index[step.state]] += weight * step.prob
+                expected_reward[index[state]] += weight * step.prob * step.reward
     system = np.eye(len(states)) - gamma * transition
     if np.linalg.matrix_rank(system) < len(states):
         raise ValueError("under this policy some state never reaches an end state, so its value is not finite")
     solution = np.linalg.solve(system, expected_reward)
     values = {state: float(solution[index[state]]) for state in states}
     return Values(values, greedy_policy(mdp, values))
+
+
+def _distribution(choice, state: State) -> Mapping[Action, float]:
+    """pi(. | state) as {action: probability}: a single action has probability 1."""
+    if not isinstance(choice, Mapping):
+        return {choice: 1.0}
+    if any(not isinstance(p, (int, float)) or p < 0 for p in choice.values()) or abs(sum(choice.values()) - 1) > 1e-9:
+        raise ValueError(f"the policy's probabilities at state {state!r} are not a distribution: {dict(choice)!r}")
+    return choice
