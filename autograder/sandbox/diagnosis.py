@@ -10,13 +10,6 @@ from ..errors import WorkerDied
 from . import allowlist, cgroups
 from .limits import GiB, KiB, Limits, MiB
 
-WORKER_CRASHED = wire.WORKER_CRASHED  # the worker's exit status when its own code fails
-
-
-def read_status(fd) -> dict:
-    """The status record the worker's init wrote on the status pipe `fd` as it ended ({} if none)."""
-    return wire.read_exit_record(fd)
-
 
 def death(report: dict, limits: Limits, oom_kills: int | None = None, *, origin: str | None = None) -> WorkerDied:
     """A WorkerDied that says how the worker ended: a signal, the CPU limit, memory, an exit.
@@ -58,7 +51,7 @@ def death(report: dict, limits: Limits, oom_kills: int | None = None, *, origin:
             )
         return WorkerDied(f"the worker was killed by signal {name}", signal=number, origin=origin)
     code = report.get("exit_code")
-    if code == WORKER_CRASHED:
+    if code == wire.WORKER_CRASHED:  # the worker's own code failed, not the student's
         return WorkerDied(
             f"the worker's own code failed (exit status {code}); see its output", exit_code=code, origin=origin
         )

@@ -20,7 +20,7 @@ from sandbox_worker import wire
 
 from .. import error_reports
 from ..errors import ProtocolError, SandboxError, WorkerDied, WorkerError, WorkerTimeout
-from .diagnosis import death, read_status
+from .diagnosis import death
 
 
 class Exchange:
@@ -170,7 +170,9 @@ class Exchange:
         """How the worker ended, read from its init's report on the status pipe."""
         try:
             self._process.popen.wait(timeout=5)
-            error = death(read_status(self._fds["status"]), self.limits, self._process.oom_kills(), origin=self.origin)
+            error = death(
+                wire.read_exit_record(self._fds["status"]), self.limits, self._process.oom_kills(), origin=self.origin
+            )
             if self._closed:
                 error = WorkerDied(f"the {self.name} worker was closed while it was answering", origin=self.origin)
         except subprocess.TimeoutExpired:  # still running: the student's code closed the grader's pipe
