@@ -34,12 +34,14 @@ time on N/2) and those ratios. At the end it prints a paper estimate of grading 
 students times the assignments measured on 1, 4, 16 and 64 machines of this machine's
 cores, from those marginal costs (see grading_report.class_hours).
 
-N defaults to DEFAULT_SUBMISSIONS, per assignment: measured on a 2-core machine, one
-repeat of every assignment at 4 submissions (and 2) took about SMALL_RUN_MINUTES minutes,
-most of it ps3 to ps5, whose further submissions cost tens of seconds each in every
-command; the defaults keep a whole default run near half an hour there. --quick is
---submissions 4 --repeats 1, for trying it. Nothing is written into the repository; the
-temporary folder is removed at the end unless --keep is given.
+N defaults to 4 (2 correct, 1 wrong, 1 stub; and a course of 2) and R to 1, for every
+assignment: on a 2-core machine, with another grading job beside it, that whole default
+run takes tens of minutes (ps1 5, ps2 8, ps3 more), most of it plain nbgrader and the
+local cluster; a larger default would pass the half hour this
+script may take. Give one assignment more (--assignments A --submissions 12 --repeats 3)
+for steadier ratios. --quick is --submissions 2 --repeats 1, a smoke test of every command
+on every assignment. Nothing is written into the repository; the temporary folder is
+removed at the end unless --keep is given.
 """
 
 from __future__ import annotations
@@ -58,16 +60,10 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 ASSIGNMENT = "ps1_mdp_review"  # the class of benchmarks/checkouts.py
 KINDS = ("correct", "wrong", "stub")  # the mix, in turn
 LOG_TAIL_LINES = 30
-# Submissions per assignment when --submissions is not given (see the docstring).
-DEFAULT_SUBMISSIONS = {
-    "ps1_mdp_review": 12,
-    "ps2_function_approximation": 6,
-    "ps3_policy_gradient": 6,
-    "ps4_control_variates": 6,
-    "ps5_neural_policies": 6,
-}
+# Submissions of each assignment, and repeats, by default: see the docstring for why so few.
+DEFAULT_SUBMISSIONS = 4
 DEFAULT_REPEATS = 1
-QUICK = {"submissions": 4, "repeats": 1}
+QUICK = {"submissions": 2, "repeats": 1}
 
 # The project's packages and the test suite's submission builders, from this checkout,
 # imported without writing bytecode caches into it.
@@ -83,6 +79,7 @@ from grading_report import (  # noqa: E402
     our_scores,
     print_estimate,
     print_marginal,
+    print_overview,
     print_scores,
     print_times,
 )
@@ -285,7 +282,7 @@ def measure(args, tmp: Path, assignment: str, count: int) -> tuple[list[Measurem
 
 def measure_assignment(args, tmp: Path, assignment: str) -> Course:
     """The course of N/2 submissions, then the course of N, of one assignment."""
-    count = args.submissions or DEFAULT_SUBMISSIONS.get(assignment, min(DEFAULT_SUBMISSIONS.values()))
+    count = args.submissions
     small, fewer = measure(args, tmp, assignment, count // 2)
     large, students = measure(args, tmp, assignment, count)
     return Course(assignment, small, large, fewer, students)
@@ -318,9 +315,9 @@ def parse_arguments(argv) -> argparse.Namespace:
     parser.add_argument(
         "--submissions",
         type=positive_int,
-        help="how many submissions of each assignment, correct, wrong and stub in turn (default per assignment: "
-        + ", ".join(f"{a.split('_')[0]} {n}" for a, n in DEFAULT_SUBMISSIONS.items())
-        + "); a course of half as many is graded too",
+        default=DEFAULT_SUBMISSIONS,
+        help="how many submissions of each assignment, correct, wrong and stub in turn "
+        f"(default {DEFAULT_SUBMISSIONS}); a course of half as many is graded too",
     )
     # These machines' speed swings by a quarter within a minute: more repeats, steadier medians.
     parser.add_argument(
@@ -338,7 +335,7 @@ def parse_arguments(argv) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.quick:
         args.submissions, args.repeats = QUICK["submissions"], QUICK["repeats"]
-    if args.submissions is not None and args.submissions < 2:
+    if args.submissions < 2:
         parser.error("--submissions: at least 2 (a course of half as many is graded too)")
     args.assignments = list(dict.fromkeys(args.assignments))
     return args
@@ -368,11 +365,12 @@ def main(argv=None) -> int:
         for index, assignment in enumerate(args.assignments, start=1):
             print(f"\n=== {assignment} ({index}/{len(args.assignments)}) ===", flush=True)
             began = time.perf_counter()
-            courses.append(measure_assignment(args, tmp, assignment))
+            course = measure_assignment(args, tmp, assignment)
             print(f"[{assignment}] measured in {(time.perf_counter() - began) / 60:.1f} min", flush=True)
-        for course in courses:
-            print(f"\n=== {course.assignment} ===")
-            problems += [f"{course.assignment}: {line}" for line in report(course, args.repeats)]
+            # Printed at once, so that what was measured survives a Ctrl-C during the next.
+            problems += [f"{assignment}: {line}" for line in report(course, args.repeats)]
+            courses.append(course)
+        print_overview(courses)
         print_estimate(courses, len(config.ASSIGNMENTS))
         print(f"\nthe whole run took {(time.perf_counter() - start) / 60:.1f} min")
     except BenchmarkError as error:

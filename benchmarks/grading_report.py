@@ -287,6 +287,28 @@ def shorten(text: str, limit: int = 400) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
+def print_overview(courses: list[Course]) -> None:
+    """One line per assignment: its whole-command ratios on N submissions, and the same
+    per additional submission (start-up left out), as the tables above give them."""
+    print()
+    print("every assignment: ratios of whole commands on N submissions | per additional submission")
+    print(
+        f"{'assignment':<27} {'N':>3}  {'1w/nbg':>6} {'2w/1w':>6} {'dask/2w':>7} |"
+        f" {'s/sub 1w':>8} {'1w/nbg':>6} {'2w/1w':>6} {'dask/2w':>7}"
+    )
+    for course in courses:
+        plain, one, two, cluster = (m.median for m in course.large)
+        ratios = f"{plain / one:>6.2f} {one / two:>6.2f} {cluster / two:>7.2f}"
+        row = f"{course.assignment:<27} {len(course.students):>3}  {ratios} |"
+        marginal = course.marginal()
+        if marginal is None:
+            print(f"{row} (a larger course did not take longer)")
+            continue
+        m_plain, m_one, m_two, m_cluster = marginal
+        print(f"{row} {m_one:>8.2f} {m_plain / m_one:>6.2f} {m_one / m_two:>6.2f} {m_cluster / m_two:>7.2f}")
+    print("(1w/nbg and 2w/1w: throughput ratios; dask/2w: time ratio, above 1 what Dask's scheduling costs)")
+
+
 # --- the paper estimate ---------------------------------------------------------------
 
 
