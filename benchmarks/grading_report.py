@@ -347,23 +347,26 @@ def class_hours(
 
 def print_estimate(courses: list[Course], assignments_in_course: int) -> None:
     """The paper estimate for a class of CLASS_SIZE students on each of MACHINE_COUNTS
-    machines of this machine's cores, from the courses' marginal costs."""
-    measured = [(course, course.marginal()) for course in courses]
-    usable = [(course, marginal) for course, marginal in measured if marginal is not None]
-    print()
-    if not usable:
-        print("no paper estimate: no assignment's larger course took longer than its smaller one")
+    machines of this machine's cores, from the courses' marginal costs. An assignment whose
+    larger course was not slower (noise) counts with its whole commands' seconds per
+    submission instead, start-up included (an upper bound), and the estimate says so."""
+    if not courses:
         return
+    costs = {course.assignment: course.marginal() for course in courses}
+    whole = [course.assignment for course in courses if costs[course.assignment] is None]
+    for course in courses:
+        if costs[course.assignment] is None:
+            costs[course.assignment] = [m.median / len(course.students) for m in course.large]
     # The mix of every assignment measured: its 1-worker, 2-worker and cluster seconds summed.
-    one, two, cluster = (sum(marginal[i] for _, marginal in usable) for i in (1, 2, 3))
+    one, two, cluster = (sum(cost[i] for cost in costs.values()) for i in (1, 2, 3))
     speedup_two, dask_ratio = one / two, cluster / two
-    per_submission = {course.assignment: marginal[1] for course, marginal in usable}
-    startup = {course.assignment: course.startup() for course, _ in usable}
+    per_submission = {assignment: cost[1] for assignment, cost in costs.items()}
+    startup = {course.assignment: course.startup() for course in courses}
     cores = os.cpu_count() or 1
-    names = ", ".join(per_submission)
+    print()
     print(
-        f"paper estimate: {CLASS_SIZE:,} students x {len(per_submission)} assignment(s) ({names}) on machines of "
-        f"{cores} cores, one grading process per core"
+        f"paper estimate: {CLASS_SIZE:,} students x {len(courses)} assignment(s) ({', '.join(costs)}) on machines "
+        f"of {cores} cores, one grading process per core"
     )
     for machines in MACHINE_COUNTS:
         hours = class_hours(
@@ -376,7 +379,6 @@ def print_estimate(courses: list[Course], assignments_in_course: int) -> None:
             dask_ratio=dask_ratio,
         )
         print(f"  {machines:>3} machine{'s' if machines > 1 else ' '}  {hours:>8.2f} h")
-    left_out = [course.assignment for course, marginal in measured if marginal is None]
     print(
         "  assumes: every submission costs what the measured mix (correct, wrong, stub) cost --workers 1 per further "
         + "submission ("
@@ -384,10 +386,15 @@ def print_estimate(courses: list[Course], assignments_in_course: int) -> None:
         + f"); {cores} processes per machine keep the 2-worker speed-up ({speedup_two:.2f} of 2); Dask's scheduling "
         f"costs the measured cluster/2-worker time ratio ({dask_ratio:.2f}) on more than one machine; start-up once "
         f"per machine per assignment ({sum(startup.values()):.0f} s in all), the machines side by side"
-        + (f"; left out, no marginal cost: {', '.join(left_out)}" if left_out else "")
         + (
-            f"; only {len(per_submission)} of the course's {assignments_in_course} assignments"
-            if len(per_submission) < assignments_in_course
+            f"; whole commands' seconds per submission, start-up included, where the larger course was not "
+            f"slower: {', '.join(whole)}"
+            if whole
+            else ""
+        )
+        + (
+            f"; only {len(courses)} of the course's {assignments_in_course} assignments"
+            if len(courses) < assignments_in_course
             else ""
         )
     )
