@@ -153,7 +153,11 @@ NBGRADER_CONFIG = """\
 c = get_config()
 c.CourseDirectory.root = {root!r}
 c.CourseDirectory.db_url = {db_url!r}
+# nbgrader's default, 30 s a cell, is less than a learning part's cell takes on a loaded
+# machine (ps3's did); the benchmark times the work, not a cut-off.
+c.Execute.timeout = {timeout}
 """
+NBGRADER_CELL_SECONDS = 600
 
 
 def notebook_in(root: Path, folder: str, assignment: str) -> Path:
@@ -167,7 +171,9 @@ def make_course(root: Path, nbgrader: Path, env: dict, assignment: str) -> tuple
     from autograder import config
 
     db_url = f"sqlite:///{root / 'gradebook.db'}"
-    (root / "nbgrader_config.py").write_text(NBGRADER_CONFIG.format(root=str(root), db_url=db_url))
+    (root / "nbgrader_config.py").write_text(
+        NBGRADER_CONFIG.format(root=str(root), db_url=db_url, timeout=NBGRADER_CELL_SECONDS)
+    )
     notebook_in(root, "source", assignment).parent.mkdir(parents=True)
     shutil.copyfile(config.source_notebook(assignment), notebook_in(root, "source", assignment))
     # nbgrader adds ".py" when it checks that the config file exists (see autograder/nbgrader_config.py).

@@ -106,9 +106,12 @@ def cell_errors(notebook: Path) -> dict[str, str]:
         grade_id = cell.get("metadata", {}).get("nbgrader", {}).get("grade_id")
         for output in cell.get("outputs", []):
             if output.get("output_type") == "error":
-                where = (
-                    "hidden" if "run_hidden_part" in ANSI.sub("", "\n".join(output.get("traceback", []))) else "public"
-                )
+                traceback = ANSI.sub("", "\n".join(output.get("traceback", [])))
+                if "CellTimeoutError" in traceback:
+                    # nbgrader's per-cell timeout, not a test: never the public tests' kind of difference.
+                    errors[grade_id] = "the cell ran out of plain nbgrader's timeout (Execute.timeout)"
+                    continue
+                where = "hidden" if "run_hidden_part" in traceback else "public"
                 errors[grade_id] = f"{where} test raised {output.get('ename')}: {output.get('evalue', '')}"
     return errors
 
@@ -257,7 +260,14 @@ def print_scores(measurements: list[Measurement], students: list[Student], table
         got = sum(score or 0 for score, _, _ in parts.values())
         want = sum(max_score for _, max_score, _ in parts.values()) if student.kind == "correct" else 0
         if got != want:
-            hint = "; can its kernel import the autograder package? (see its log, --keep)" if want else ""
+            notes = " ".join(note or "" for _, _, note in parts.values())
+            hint = (
+                ""
+                if not want
+                else "; a cell ran out of plain nbgrader's timeout (a loaded machine?)"
+                if "timeout" in notes
+                else "; can its kernel import the autograder package? (see its log, --keep)"
+            )
             problems.append(
                 f"{student.student_id}: plain nbgrader gave {total(parts)} to a {student.kind} "
                 f"submission, expected {want:g}{hint}"
