@@ -6,42 +6,27 @@ Run it with the project's virtualenv Python (nbgrader, and the `alembic` command
 nbgrader runs, are looked for next to that Python first, then on PATH). As root the
 grader's workers run in their namespaces, as they do when grading for real.
 
-For each assignment (default: every one in autograder.config.ASSIGNMENTS), in a temporary
-folder it builds an nbgrader course (its own nbgrader_config.py and gradebook, the
-instructor's source notebook in source/), runs `nbgrader generate_assignment` there, and
-writes N submissions into submitted/<student>/<assignment>/: in turn a correct one (the
-solution notebook), a wrong one (the solution with one classic bug from the assignment's
-tests/psN_submissions.py MUTANTS, a different bug each time) and a stub (the release copy
-just generated). Then it times grading all of them
+For each assignment (default: every one in autograder.config.ASSIGNMENTS) it builds, in a
+temporary folder, an nbgrader course of its own (config, gradebook, `nbgrader
+generate_assignment`) with N submissions in submitted/: in turn a correct one (the
+solution), a wrong one (the solution with a classic bug from the MUTANTS of
+tests/psN_submissions.py, a different bug each time) and a stub (the release copy). It
+times (a) plain `nbgrader autograde --force` (hidden tests in the student's kernel,
+through autograder.in_kernel), (b) `python -m autograder grade --workers 1`, (c) the same
+with --workers 2 and (d) with --cluster local:2, each R times in turn, and on a course of
+N/2 too, so that the difference (the marginal cost) leaves start-up out. Per assignment it
+prints the medians, seconds per submission, the ratios (1 worker / plain nbgrader and
+2 / 1 workers in throughput, local cluster / 2 workers in time: what Dask's scheduling
+costs on one machine) and every score, with the disagreements (exit status 1; the cluster
+must agree with 1 worker exactly); at the end, a paper estimate of 1,000 students times
+the assignments on 1 to 64 machines (grading_report.class_hours). benchmarks/README.md
+says more.
 
-  (a) by plain `nbgrader autograde <assignment> --force` (hidden tests in the student's
-      kernel, through autograder.in_kernel);
-  (b) by `python -m autograder grade` with --workers 1, into a course folder of its own;
-  (c) the same with --workers 2 (two grading processes, each on a CPU of its own);
-  (d) the same with --cluster local:2 (a local Dask cluster of two worker processes);
-
-each R times in turn (a, b, c, d, a, b, c, d, ...), and prints per assignment the median
-seconds, seconds per submission and the ratios: this grader (1 worker) / plain nbgrader,
-2 workers / 1 worker (throughput), and local cluster of 2 / 2 workers (time: what Dask's
-scheduling costs on one machine). It also prints the score each command gave each
-submission and says where they disagree (exit status 1 if they do; the cluster must agree
-with 1 worker exactly).
-
-Each time is the whole command, process start-up included. So that start-up does not
-hide the throughput of grading itself, it first does the same on a course of N/2
-submissions, and prints what the N/2 more cost each command (the time on N less the
-time on N/2) and those ratios. At the end it prints a paper estimate of grading 1,000
-students times the assignments measured on 1, 4, 16 and 64 machines of this machine's
-cores, from those marginal costs (see grading_report.class_hours).
-
-N defaults to 4 (2 correct, 1 wrong, 1 stub; and a course of 2) and R to 1, for every
-assignment: on a 2-core machine, with another grading job beside it, that whole default
-run takes tens of minutes (ps1 5, ps2 8, ps3 more), most of it plain nbgrader and the
-local cluster; a larger default would pass the half hour this
-script may take. Give one assignment more (--assignments A --submissions 12 --repeats 3)
-for steadier ratios. --quick is --submissions 2 --repeats 1, a smoke test of every command
-on every assignment. Nothing is written into the repository; the temporary folder is
-removed at the end unless --keep is given.
+N defaults to 4 (2 correct, 1 wrong, 1 stub; and a course of 2) and R to 1: on 2 cores,
+beside another grading job, ps1 to ps4 alone took 31 minutes (ps1 5, ps2 8, ps3 11, ps4
+7), already past the half hour this script may take, and 4 is the smallest course that
+holds a stub beside the correct and wrong ones. --quick (--submissions 2 --repeats 1) is a smoke test.
+Nothing is written into the repository; the temporary folder is removed unless --keep.
 """
 
 from __future__ import annotations
@@ -54,14 +39,14 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 ASSIGNMENT = "ps1_mdp_review"  # the class of benchmarks/checkouts.py
 KINDS = ("correct", "wrong", "stub")  # the mix, in turn
 LOG_TAIL_LINES = 30
-# Submissions of each assignment, and repeats, by default: see the docstring for why so few.
-DEFAULT_SUBMISSIONS = 4
+DEFAULT_SUBMISSIONS = 4  # of each assignment; the docstring says why so few
 DEFAULT_REPEATS = 1
 QUICK = {"submissions": 2, "repeats": 1}
 
@@ -236,62 +221,78 @@ def make_submissions(root: Path, count: int, release: Path, assignment: str = AS
 GRADER_OPTIONS = {COMMANDS[1]: ["--workers", 1], COMMANDS[2]: ["--workers", 2], COMMANDS[3]: ["--cluster", "local:2"]}
 
 
-def measure(args, tmp: Path, assignment: str, count: int) -> tuple[list[Measurement], list[Student]]:
-    """Time the four commands on a course of `count` submissions of `assignment` (in
-    tmp/<assignment>-<count>), `args.repeats` times in turn."""
-    nbgrader, alembic = find_tool("nbgrader"), find_tool("alembic")
-    env = tool_environment([nbgrader, alembic])
-    tmp = tmp / f"{assignment}-{count}"
-    course = tmp / "nbgrader"
-    course.mkdir(parents=True)
-    print(f"[{assignment}] building an nbgrader course with {count} submissions ...", flush=True)
-    config_option, db_url = make_course(course, nbgrader, env, assignment)
-    students = make_submissions(course, count, notebook_in(course, "release", assignment), assignment)
-    counts = ", ".join(f"{sum(s.kind == k for s in students)} {k}" for k in KINDS)
-    print(f"[{assignment}] grading {count} submissions ({counts}), {args.repeats} time(s) each", flush=True)
+@dataclass
+class Setup:
+    """One built course: its folder, nbgrader's options for it and its students."""
 
-    measurements = [Measurement(label) for label in COMMANDS]
-    plain = measurements[0]
-    for repeat in range(args.repeats):
-        tag = f"[{assignment}, {count} submissions, {repeat + 1}/{args.repeats}]"
-        print(f"{tag} {plain.label} ...", end=" ", flush=True)
+    folder: Path
+    config_option: str
+    db_url: str
+    students: list[Student]
+
+
+def build(tmp: Path, assignment: str, count: int, nbgrader: Path, env: dict) -> Setup:
+    """An nbgrader course of `count` submissions of `assignment` in tmp/<assignment>-<count>."""
+    folder = tmp / f"{assignment}-{count}"
+    (folder / "nbgrader").mkdir(parents=True)
+    print(f"[{assignment}] building an nbgrader course with {count} submissions ...", flush=True)
+    config_option, db_url = make_course(folder / "nbgrader", nbgrader, env, assignment)
+    release = notebook_in(folder / "nbgrader", "release", assignment)
+    return Setup(folder, config_option, db_url, make_submissions(folder / "nbgrader", count, release, assignment))
+
+
+def time_command(label: str, setup: Setup, assignment: str, repeat: int, nbgrader: Path, env: dict):
+    """Run the command `label` (one of COMMANDS) on the course `setup`; return its seconds
+    and the scores it gave."""
+    course, tmp = setup.folder / "nbgrader", setup.folder
+    if label == COMMANDS[0]:
         seconds = run(
-            [nbgrader, "autograde", assignment, "--force", config_option],
+            [nbgrader, "autograde", assignment, "--force", setup.config_option],
             cwd=course,
             env=env,
-            log=tmp / f"nbgrader-{repeat + 1}.log",
+            log=tmp / f"nbgrader-{repeat}.log",
             what=f"nbgrader autograde {assignment}",
         )
-        plain.seconds.append(seconds)
-        plain.scores.append(nbgrader_scores(course, db_url, assignment, students))
-        print(f"{seconds:.1f} s", flush=True)
-        for measurement in measurements[1:]:
-            options = GRADER_OPTIONS[measurement.label]
-            print(f"{tag} {measurement.label} ...", end=" ", flush=True)
-            name = f"ours-{options[1]}-{repeat + 1}".replace(":", "")
-            report, log = tmp / f"{name}.json", tmp / f"{name}.log"
-            command = [sys.executable, "-m", "autograder", "grade", assignment, course / "submitted"]
-            seconds = run(
-                [*command, "--course", tmp / name, *options, "--json", report],
-                cwd=tmp,
-                env=env,
-                log=log,
-                what=f"python -m autograder grade {assignment} {' '.join(map(str, options))}",
-            )
-            measurement.seconds.append(seconds)
-            measurement.scores.append(our_scores(report))
-            print(f"{seconds:.1f} s", flush=True)
-            if "WITHOUT namespaces" in log.read_text(errors="replace"):
-                print("    note: the grader's workers ran without namespaces (not root?); see", log)
-    return measurements, students
+        return seconds, nbgrader_scores(course, setup.db_url, assignment, setup.students)
+    options = GRADER_OPTIONS[label]
+    name = f"ours-{options[1]}-{repeat}".replace(":", "")
+    report, log = tmp / f"{name}.json", tmp / f"{name}.log"
+    command = [sys.executable, "-m", "autograder", "grade", assignment, course / "submitted"]
+    seconds = run(
+        [*command, "--course", tmp / name, *options, "--json", report],
+        cwd=tmp,
+        env=env,
+        log=log,
+        what=f"python -m autograder grade {assignment} {' '.join(map(str, options))}",
+    )
+    if "WITHOUT namespaces" in log.read_text(errors="replace"):
+        print(f"\n    note: the grader's workers ran without namespaces (not root?); see {log}", flush=True)
+    return seconds, our_scores(report)
 
 
 def measure_assignment(args, tmp: Path, assignment: str) -> Course:
-    """The course of N/2 submissions, then the course of N, of one assignment."""
-    count = args.submissions
-    small, fewer = measure(args, tmp, assignment, count // 2)
-    large, students = measure(args, tmp, assignment, count)
-    return Course(assignment, small, large, fewer, students)
+    """Time the four commands on a course of N/2 and one of N submissions of `assignment`,
+    `args.repeats` times: each repeat runs every command on both courses, one after the
+    other (the smaller first in odd repeats), so that the machine's drifting speed falls
+    on both sizes alike and the marginal cost (their difference) stays honest."""
+    nbgrader, alembic = find_tool("nbgrader"), find_tool("alembic")
+    env = tool_environment([nbgrader, alembic])
+    setups = [build(tmp, assignment, count, nbgrader, env) for count in (args.submissions // 2, args.submissions)]
+    for setup in setups:
+        counts = ", ".join(f"{sum(s.kind == k for s in setup.students)} {k}" for k in KINDS)
+        print(f"[{assignment}] a course of {len(setup.students)} submissions: {counts}", flush=True)
+    measured = [[Measurement(label) for label in COMMANDS] for _ in setups]
+    for repeat in range(1, args.repeats + 1):
+        for index, label in enumerate(COMMANDS):
+            for size in (0, 1) if repeat % 2 else (1, 0):
+                setup = setups[size]
+                tag = f"[{assignment}, {len(setup.students)} submissions, {repeat}/{args.repeats}]"
+                print(f"{tag} {label} ...", end=" ", flush=True)
+                seconds, scores = time_command(label, setup, assignment, repeat, nbgrader, env)
+                measured[size][index].seconds.append(seconds)
+                measured[size][index].scores.append(scores)
+                print(f"{seconds:.1f} s", flush=True)
+    return Course(assignment, measured[0], measured[1], setups[0].students, setups[1].students)
 
 
 def report(course: Course, repeats: int) -> list[str]:

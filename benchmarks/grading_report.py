@@ -178,17 +178,15 @@ def total(parts: dict | None) -> str:
     return f"{sum(s for s, _, _ in parts.values()):g}/{sum(m for _, m, _ in parts.values()):g}"
 
 
-def score_of(entry: tuple) -> object:
-    return entry[0]
-
-
 def verdict_of(entry: tuple) -> object:
     """Score, maximum and status ("passed: ..." -> "passed"): what two runs of this grader
     must share exactly."""
     return entry[0], entry[1], (entry[2] or "").split(":")[0]
 
 
-def differences(a: dict, b: dict, students: list[Student], key=score_of) -> list[tuple[str, str, tuple, tuple]]:
+def differences(
+    a: dict, b: dict, students: list[Student], key=lambda entry: entry[0]
+) -> list[tuple[str, str, tuple, tuple]]:
     """(student, part, a's entry, b's entry) wherever two sets of scores differ in `key`."""
     found = []
     for student in students:
@@ -196,14 +194,8 @@ def differences(a: dict, b: dict, students: list[Student], key=score_of) -> list
         mine, theirs = a.get(sid), b.get(sid)
         if mine is None or theirs is None:
             if (mine is None) != (theirs is None):
-                found.append(
-                    (
-                        sid,
-                        "(all)",
-                        (None, None, "not graded" if mine is None else None),
-                        (None, None, "not graded" if theirs is None else None),
-                    )
-                )
+                x, y = ((None, None, "not graded" if entry is None else None) for entry in (mine, theirs))
+                found.append((sid, "(all)", x, y))
             continue
         for part in dict.fromkeys([*theirs, *mine]):
             x, y = mine.get(part, (None, None, "no such part")), theirs.get(part, (None, None, "no such part"))
@@ -396,14 +388,9 @@ def print_estimate(courses: list[Course], assignments_in_course: int) -> None:
         + f"); {cores} processes per machine keep the 2-worker speed-up ({speedup_two:.2f} of 2); Dask's scheduling "
         f"costs the measured cluster/2-worker time ratio ({dask_ratio:.2f}) on more than one machine; start-up once "
         f"per machine per assignment ({sum(startup.values()):.0f} s in all), the machines side by side"
+        + (f"; whole commands' seconds per submission, start-up included, for {', '.join(whole)}" if whole else "")
         + (
-            f"; whole commands' seconds per submission, start-up included, where the larger course was not "
-            f"slower: {', '.join(whole)}"
-            if whole
-            else ""
-        )
-        + (
-            f"; only {len(courses)} of the course's {assignments_in_course} assignments"
+            f"; {len(courses)} of the course's {assignments_in_course} assignments"
             if len(courses) < assignments_in_course
             else ""
         )
