@@ -19,14 +19,14 @@ prints the medians, seconds per submission, the ratios (1 worker / plain nbgrade
 2 / 1 workers in throughput, local cluster / 2 workers in time: what Dask's scheduling
 costs on one machine) and every score, with the disagreements (exit status 1; the cluster
 must agree with 1 worker exactly); at the end, a paper estimate of 1,000 students times
-the assignments on 1 to 64 machines (grading_report.class_hours). benchmarks/README.md
-says more.
+the assignments on 1 to 64 machines (grading_report.class_hours; benchmarks/README.md).
 
 N defaults to 4 (2 correct, 1 wrong, 1 stub; and a course of 2) and R to 1: on 2 cores,
-beside another grading job, ps1 to ps4 alone took 31 minutes (ps1 5, ps2 8, ps3 11, ps4
-7), already past the half hour this script may take, and 4 is the smallest course that
-holds a stub beside the correct and wrong ones. --quick (--submissions 2 --repeats 1) is a smoke test.
-Nothing is written into the repository; the temporary folder is removed unless --keep.
+beside another grading job, one such run of every assignment took 38 minutes (ps1 5, ps2
+8, ps3 11, ps4 7, ps5 7), already past the half hour this script may take, and 4 is the
+smallest course that holds a stub beside the correct and wrong ones. --quick
+(--submissions 2 --repeats 1) is a smoke test. Nothing is written into the repository;
+the temporary folder is removed unless --keep.
 """
 
 from __future__ import annotations
