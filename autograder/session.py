@@ -27,14 +27,13 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
-from rlcourse.rl import RLAlgorithm
 from sandbox_worker import wire
 from sandbox_worker.failures import unencodable
 from sandbox_worker.operations import Operations
 
 from . import error_reports
 from .errors import BadReply
-from .replies import ANYTHING, INTEGER, NOTHING, Returns, canonical, one_of, shown, valid_action
+from .replies import INTEGER, NOTHING, Returns, one_of, shown
 
 # What `exists` may answer, besides None.
 KINDS_OF_NAME = one_of(("class", "function", "other"), 'None, "class", "function" or "other"')
@@ -193,38 +192,6 @@ class Agent:
         """The object's (dotted) `attribute`, which `returns` accepts."""
         op = {"op": "get", "handle": self.handle, "attribute": attribute}
         return self.session.answer(Request(op, returns, f"the attribute {attribute}"))
-
-
-class RemoteAgent(RLAlgorithm):
-    """An `Agent` handle dressed as an RLAlgorithm, so `rlcourse.simulate` (which runs
-    in the grader, out of the student's reach) can drive it.
-
-    valid_actions(state): the actions `get_action(state)` may return; any other reply
-    is a BadReply. Feedback has no answer, so it waits and travels with the next
-    `get_action` in one round trip; `flush()` sends what is left after the last rollout.
-    An error in feedback therefore surfaces at the next call, within the same part.
-    """
-
-    def __init__(self, agent: Agent, valid_actions: Callable[[Any], Sequence]):
-        self.agent = agent
-        self.valid_actions = valid_actions
-        self.waiting: list[Request] = []
-
-    def get_action(self, state):
-        valid = self.valid_actions(state)
-        asked = self.agent.request("get_action", state, returns=valid_action(valid))
-        requests, self.waiting = self.waiting + [asked], []
-        return canonical(self.agent.session.batch(requests)[-1], valid)
-
-    def incorporate_feedback(self, state, action, reward, next_state, is_end):
-        self.waiting.append(
-            self.agent.request("incorporate_feedback", state, action, reward, next_state, is_end, returns=ANYTHING)
-        )
-
-    def flush(self) -> None:
-        if self.waiting:
-            requests, self.waiting = self.waiting, []
-            self.agent.session.batch(requests)
 
 
 class WorkerSession(Session):

@@ -13,6 +13,8 @@ and their ratio; machines are noisy, so only numbers measured side by side are c
               other CPU (skipped on a machine with one CPU);
   batching    a step of a rollout as two round trips (feedback, then get_action) against
               one batch of both;
+  side_by_side  ps3's learning runs in its two towns (the solution's agent, in a worker)
+              one after the other against stepped side by side;
   processes   two copies of the grader's own work (encoding and decoding requests) on two
               threads, and on two processes, against one copy alone;
   nbgrader    `import nbgrader.utils` against loading its utils.py on its own;
@@ -213,6 +215,65 @@ def batching(repeats: int, steps: int = 2000) -> None:
     finally:
         os.sched_setaffinity(0, before)
     show(f"batching: one step of a rollout (median of {repeats} x {steps})", times, unit=steps * 1e-6, unit_name="us")
+
+
+def side_by_side(repeats: int, trials: int = 300) -> None:
+    """ps3's learning runs (the solution's Reinforce, in its worker) in its two towns, one
+    after the other against side by side."""
+    from autograder.hidden import ps3_learning
+    from autograder.hidden.common import simulate_remote_runs
+    from autograder.hidden.side_by_side import RemoteRun
+    from autograder.kit import AssignmentKit
+    from autograder.sandbox import Limits, Worker, Zygotes
+    from autograder.session import WorkerSession
+
+    class Counting(WorkerSession):
+        requests = 0
+
+        def _request(self, op):
+            self.requests += 1
+            return super()._request(op)
+
+    mine = sorted(os.sched_getaffinity(0))
+    before = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {mine[0]})
+    try:
+        with Zygotes() as zygotes:
+            kit = AssignmentKit.load("ps3_policy_gradient")
+            worker = Worker(Limits(), zygotes=zygotes, preload=kit.preload, name="bench", cpu=mine[0])
+            worker.start(kit.reference_program.cells)
+            session = Counting(worker)
+            session.budget = float(10**6)
+            round_trips = {}
+
+            def runs():
+                made = [ps3_learning.learning_run(session, town, 1, 2) for town in ps3_learning.TOWNS]
+                return [RemoteRun(run.agent, run.town, trials, 2, run.what) for run in made]
+
+            def timed(name, together):
+                made, requests = runs(), session.requests
+                began = time.perf_counter()
+                if together:
+                    simulate_remote_runs(made)
+                else:
+                    for run in made:
+                        simulate_remote_runs([run])
+                seconds = time.perf_counter() - began
+                round_trips[name] = session.requests - requests
+                return seconds
+
+            times = interleaved(
+                repeats,
+                **{
+                    "the two towns' runs one after the other": lambda: timed("alone", False),
+                    "the two towns' runs side by side": lambda: timed("side", True),
+                },
+            )
+            worker.close()
+    finally:
+        os.sched_setaffinity(0, before)
+    show(f"side by side: ps3's learning runs, {trials} trials in each town (median of {repeats})", times)
+    print(f"  round trips: {round_trips['alone']} one after the other, {round_trips['side']} side by side")
 
 
 # ---------------------------------------------------------------- the grader's own work
@@ -551,6 +612,7 @@ SECTIONS = {
     "zygote": zygote,
     "cpus": cpus,
     "batching": batching,
+    "side_by_side": side_by_side,
     "processes": processes,
     "nbgrader": nbgrader,
     "ipython": ipython,

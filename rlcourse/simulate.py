@@ -3,13 +3,17 @@
 Each trial is one rollout from the start state to an end state. Its utility is
 the discounted sum of rewards, r_1 + gamma r_2 + gamma^2 r_3 + ...; the value of
 the agent is the mean utility over the trials.
+
+`simulate` runs the loop with an agent. `rollouts` is the environment's half of the same
+loop, which asks for the agent's calls instead of making them: for a program that steps
+many runs at once (the course's grader does).
 """
 
 from __future__ import annotations
 
 import random
 import warnings
-from typing import NamedTuple
+from typing import Generator, NamedTuple
 
 from tqdm.auto import tqdm
 
@@ -79,6 +83,44 @@ def simulate(
     progress: show a progress bar with the running mean utility.
     trace: also return every transition of every rollout.
     """
+    run = rollouts(mdp, num_trials, seed=seed, max_steps=max_steps, truncate=truncate, progress=progress, trace=trace)
+    answer = None
+    try:
+        while True:
+            method, argument = run.send(answer)
+            if method == "get_action":
+                answer = rl.get_action(argument)
+            else:
+                answer = rl.incorporate_feedback(*argument)
+    except StopIteration as finished:
+        simulation = finished.value
+    if any(simulation.truncated):
+        warnings.warn(
+            f"{sum(simulation.truncated)} of {num_trials} rollouts were cut off at max_steps={max_steps}; "
+            "their utilities are partial",
+            stacklevel=2,
+        )
+    return simulation
+
+
+def rollouts(
+    mdp: MDP,
+    num_trials: int,
+    *,
+    seed: int | None = None,
+    max_steps: int = 1000,
+    truncate: bool = False,
+    progress: bool = False,
+    trace: bool = False,
+) -> Generator[tuple[str, object], object, Simulation]:
+    """The environment's side of `simulate` (the same arguments, the same Simulation),
+    as a generator that asks for the agent's two calls instead of making them.
+
+    It yields ("get_action", state) and must then be sent the action; it yields
+    ("incorporate_feedback", transition) and must then be sent anything (the answer is
+    ignored); it returns the Simulation. `simulate` answers it with an agent. A driver that
+    steps several runs side by side, as the grader does, answers many of them at once.
+    """
     check_num_trials(num_trials)
     if not isinstance(max_steps, int) or max_steps < 1:
         raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
@@ -94,12 +136,12 @@ def simulate(
         for _ in range(max_steps):
             if mdp.is_end(state):
                 break
-            action = rl.get_action(state)
+            action = yield "get_action", state
             mdp.check_action(state, action)
             step = sample_successor(mdp.successors(state, action), rng)
-            is_end = mdp.is_end(step.state)
-            rl.incorporate_feedback(state, action, step.reward, step.state, is_end)
-            steps.append(Transition(state, action, step.reward, step.state, is_end))
+            transition = Transition(state, action, step.reward, step.state, mdp.is_end(step.state))
+            yield "incorporate_feedback", transition
+            steps.append(transition)
             utility += discount * step.reward
             discount *= gamma
             state = step.state
@@ -115,10 +157,4 @@ def simulate(
             traces.append(steps)
         if progress:
             bar.set_postfix(mean_utility=f"{sum(utilities) / len(utilities):.3f}")
-    if any(truncated):
-        warnings.warn(
-            f"{sum(truncated)} of {num_trials} rollouts were cut off at max_steps={max_steps}; "
-            "their utilities are partial",
-            stacklevel=2,
-        )
     return Simulation(utilities, sum(utilities) / num_trials, truncated, traces if trace else None)

@@ -24,6 +24,7 @@ from autograder import config
 from autograder.errors import BadReply, GraderError, WorkerError
 from autograder.grader import Grader
 from autograder.hidden.common import Failed, binomial_bounds, expect_frequency
+from autograder.hidden.side_by_side import RemoteRun, simulate_side_by_side
 from autograder.kit import AssignmentKit
 from autograder.replies import (
     ANYTHING,
@@ -38,7 +39,8 @@ from autograder.replies import (
     record,
     valid_action,
 )
-from autograder.session import Agent, RemoteAgent, Session
+from autograder.session import Agent, Session
+from rlcourse import FlakyTramMDP
 
 
 class ScriptedSession(Session):
@@ -123,7 +125,7 @@ def test_each_check_accepts_its_kind_and_refuses_the_rest(check, good, bad):
 
 def test_an_action_is_handed_on_as_the_grader_spells_it():
     """A numpy str holding a valid action's name is that action, and `canonical` gives the
-    grader's own str for it (what RemoteAgent hands to the simulation); other types keep
+    grader's own str for it (what a remote run hands to the simulation); other types keep
     the same-type rule, so True never stands for 1."""
     walk = canonical(numpy.str_("walk"), ["walk", "tram"])
     assert walk == "walk" and type(walk) is str
@@ -216,30 +218,41 @@ def test_a_message_shows_only_a_bounded_part_of_a_huge_reply():
     assert len(raised.value.message) < 500
 
 
+# The tram of three locations: in state 1 both actions are valid, in state 2 only the walk.
+SHORT_TRAM = FlakyTramMDP(num_locs=3, failure_prob=0.1)
+
+
 @pytest.mark.parametrize(
     "reply, words",
     [
         (["walk"], "a batch of 2 calls (incorporate_feedback, get_action) came back with 1 result"),
-        ([None, "tram"], "get_action(5) returned 'tram', which is not one of the valid actions ['walk'] there"),
+        ([None, "tram"], "get_action(2) returned 'tram', which is not one of the valid actions ['walk'] there"),
     ],
 )
-def test_the_remote_agent_checks_its_rollout_batches(reply, words):
-    """RemoteAgent (driven by rlcourse.simulate) gets one result per request it batched,
-    and a valid action for the state it asked about."""
-    remote = RemoteAgent(agent_of(reply), lambda state: ["walk"] if state == 5 else ["walk", "tram"])
-    remote.incorporate_feedback(4, "walk", -1.0, 5, False)
+def test_a_remote_run_checks_its_rollout_batches(reply, words):
+    """A run simulated in the grader gets one result per request it batched (the feedback
+    of the walk from 1 to 2, then get_action(2)), and a valid action for the state it
+    asked about."""
+    agent = agent_of(["walk"], reply)
     with pytest.raises(BadReply) as raised:
-        remote.get_action(5)
+        simulate_side_by_side([RemoteRun(agent, SHORT_TRAM, 1, 0, "Agent")])
     assert raised.value.message == words
 
 
-def test_the_remote_agent_flush_gets_a_result_per_feedback():
-    """The feedback left after the last rollout comes back with one result per step."""
-    remote = RemoteAgent(agent_of([None]), lambda state: ["walk"])
-    remote.incorporate_feedback(4, "walk", -1.0, 5, False)
-    remote.incorporate_feedback(5, "walk", -1.0, 6, True)
-    with pytest.raises(BadReply, match="a batch of 2 incorporate_feedback calls came back with 1 result"):
-        remote.flush()
+def test_the_runs_side_by_side_get_a_result_each():
+    """Two runs stepped side by side send both get_action calls in one batch, which must
+    come back with a result for each."""
+    session = ScriptedSession(1, 2, ["walk"])
+    runs = [RemoteRun(session.new("Agent"), SHORT_TRAM, 1, seed, "Agent") for seed in (0, 1)]
+    with pytest.raises(BadReply, match=r"a batch of 2 get_action calls came back with 1 result$"):
+        simulate_side_by_side(runs)
+
+
+def test_the_feedback_left_after_the_last_rollout_gets_a_result_each():
+    """The feedback of the last step travels in one last batch, with one result per step."""
+    agent = agent_of(["walk"], [None, "walk"], [])
+    with pytest.raises(BadReply, match="a batch of 1 incorporate_feedback calls came back with 0 results"):
+        simulate_side_by_side([RemoteRun(agent, SHORT_TRAM, 1, 0, "Agent")])
 
 
 # --- frequencies over too few samples -------------------------------------------------------

@@ -1,20 +1,21 @@
 """What every assignment's hidden tests share: parts, failures, frequency bounds, scripted rollouts.
 
-The part registry, the failures a check raises, the bounds for sampled frequencies, and
-scripted rollouts on the flaky tram."""
+The part registry, the failures a check raises, the bounds for sampled frequencies,
+scripted rollouts on the flaky tram, and agents' runs simulated here (side_by_side)."""
 
 from __future__ import annotations
 
 import math
 import random
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Sequence
 
-from rlcourse import FlakyTramMDP, Simulation, simulate
+from rlcourse import FlakyTramMDP, Simulation
 from sandbox_worker.wire import Table
 
 from ..replies import is_finite_number
-from ..session import Agent, RemoteAgent, Session
+from ..session import Session
+from .side_by_side import RemoteRun, RunError, simulate_side_by_side
 
 # A correct agent must fail a frequency check less often than this. An assignment
 # makes at most a few dozen such checks, so a correct submission loses a part by bad
@@ -175,17 +176,13 @@ def describe_town(town) -> str:
     return f"the tram town where walking costs {town.walk_cost:g} and the tram {town.tram_cost:g}"
 
 
-def simulate_remote(
-    agent: Agent, town, trials: int, simulation_seed: int, *, max_steps: int = 500, trace: bool = False, what: str
-) -> Simulation:
-    """`trials` trials of the student's or the reference's `agent` in `town`, simulated here
-    (in the grader, out of the student's reach) through requests, by `rlcourse.simulate`.
-    An invalid action, or a rollout longer than `max_steps`, fails the part with a message
-    that names `what` (the agent) and the town."""
-    remote = RemoteAgent(agent, town.actions)
+def simulate_remote_runs(runs: Sequence[RemoteRun]) -> list[Simulation]:
+    """The Simulation of each of `runs` (their agents in one session), simulated here and
+    stepped side by side, as `rlcourse.simulate` runs each alone (see side_by_side). An
+    invalid action, or a rollout longer than its `max_steps`, fails the part with a message
+    that names the run's agent (`what`) and its town."""
     try:
-        run = simulate(town, remote, trials, seed=simulation_seed, max_steps=max_steps, trace=trace)
-    except (ValueError, RuntimeError) as error:  # an invalid action, or a rollout that never ends
-        raise Failed(f"{what} in {describe_town(town)}: {error}") from None
-    remote.flush()
-    return run
+        return simulate_side_by_side(runs)
+    except RunError as error:
+        run = runs[error.index]
+        raise Failed(f"{run.what} in {describe_town(run.town)}: {error}") from None

@@ -6,15 +6,17 @@ from __future__ import annotations
 
 import random
 import statistics
+from functools import partial
 
 from rlcourse import MDP as MarkovDecisionProcess
-from rlcourse import FlakyTramMDP, value_iteration
+from rlcourse import FlakyTramMDP, Simulation, value_iteration
 
 from ..replies import FINITE_NUMBER
 from ..session import Agent, Session
 from .common import describe_town as common_describe_town
-from .common import expect, simulate_remote, tram_action_table
+from .common import expect, simulate_remote_runs, tram_action_table
 from .ps1_scripts import MDP, q_table
+from .side_by_side import RemoteRun
 
 
 class RenamedTown(MarkovDecisionProcess):
@@ -122,25 +124,22 @@ def _hidden_reference_late_utility(class_name, settings, simulation_seed, trials
 )
 
 
-def late_run(
-    session: Session,
-    class_name: str,
-    settings: dict,
-    simulation_seed: int,
-    town: FlakyTramMDP = MDP,
-    trials: int = LEARNERS["SARSA"][1],
-):
-    """A new agent's `trials` trials in `town`, simulated here (in the grader) through
-    requests: the mean utility of the last half, the share of those whose first action
-    is the town's pi* there (at the start), and the agent."""
+def learning_run(
+    session: Session, class_name: str, settings: dict, simulation_seed: int, town: MarkovDecisionProcess, trials: int
+) -> RemoteRun:
+    """`trials` trials, traced, of a new agent in `town`."""
     agent = session.new(class_name, **settings)
-    run = simulate_remote(
-        agent, town, trials, simulation_seed, max_steps=LEARNING_MAX_STEPS, trace=True, what=class_name
-    )
+    return RemoteRun(agent, town, trials, simulation_seed, class_name, LEARNING_MAX_STEPS, trace=True)
+
+
+def late_half(simulation: Simulation, town: MarkovDecisionProcess) -> tuple[float, float]:
+    """The mean utility of the last half of the trials, and the share of those whose
+    first action is the town's pi* there (at the start)."""
     best = value_iteration(town).policy[town.start_state()]
-    late = run.traces[trials // 2 :]
+    trials = len(simulation.utilities)
+    late = simulation.traces[trials // 2 :]
     share = sum(trace[0].action == best for trace in late) / len(late)
-    return statistics.fmean(run.utilities[trials // 2 :]), share, agent
+    return statistics.fmean(simulation.utilities[trials // 2 :]), share
 
 
 def mean_late_utility(
@@ -151,9 +150,10 @@ def mean_late_utility(
     town: FlakyTramMDP = MDP,
     trials: int = LEARNERS["SARSA"][1],
 ) -> tuple[float, Agent]:
-    """The mean utility of the last half of a new agent's trials in `town`, and the agent."""
-    utility, _, agent = late_run(session, class_name, settings, simulation_seed, town, trials)
-    return utility, agent
+    """The mean utility of the last half of a new agent's trials in `town`, simulated here
+    (in the grader) through requests, and the agent."""
+    run = learning_run(session, class_name, settings, simulation_seed, town, trials)
+    return late_half(simulate_remote_runs([run])[0], town)[0], run.agent
 
 
 def describe_town(town) -> str:
@@ -169,30 +169,41 @@ def check_learning(student: Session, reference: Session, rng: random.Random) -> 
     seed and environment seed in both), (a) earns as much as the reference in the last
     half of its trials, and (b) mostly starts with each town's pi* there; (c) Q-learning's
     greedy policy is then pi* in the other town, and pi* at the start on the course tram."""
+    plans = []  # (class_name, trials, index, town, the agent's settings, its simulation seed, the reference's utility)
     for class_name, (chosen, trials) in LEARNERS.items():
         seed, simulation_seed = rng.randrange(2**31), rng.randrange(2**31)
-        what = f"{class_name} with epsilon {chosen['epsilon']} and learning rate {chosen['learning_rate']}"
-        shares = []
         for index, town in enumerate(TOWNS):
             plain = unrenamed(town)
             settings = dict(actions=tram_action_table(town), discount=1.0, seed=seed, **chosen)
             key = (class_name, seed, simulation_seed, trials, plain.walk_cost, plain.tram_cost)
-            theirs = float(
-                reference.memo(
-                    key,
-                    lambda: reference.function(
-                        "_hidden_reference_late_utility",
-                        class_name,
-                        settings | dict(actions=tram_action_table(plain)),
-                        simulation_seed,
-                        trials,
-                        plain.walk_cost,
-                        plain.tram_cost,
-                        returns=FINITE_NUMBER,
-                    ),
-                )
+            theirs = reference.memo(
+                key,
+                partial(
+                    reference.function,
+                    "_hidden_reference_late_utility",
+                    class_name,
+                    settings | dict(actions=tram_action_table(plain)),
+                    simulation_seed,
+                    trials,
+                    plain.walk_cost,
+                    plain.tram_cost,
+                    returns=FINITE_NUMBER,
+                ),
             )
-            mine, share, agent = late_run(student, class_name, settings, simulation_seed, town, trials)
+            plans.append((class_name, trials, index, town, settings, simulation_seed, float(theirs)))
+    # Every learner's run in every town is stepped side by side: one round trip a step.
+    runs = [
+        learning_run(student, name, settings, seed, town, trials) for name, trials, _, town, settings, seed, _ in plans
+    ]
+    simulations = simulate_remote_runs(runs)
+    for class_name, (chosen, trials) in LEARNERS.items():
+        what = f"{class_name} with epsilon {chosen['epsilon']} and learning rate {chosen['learning_rate']}"
+        shares = []
+        for plan, run, simulation in zip(plans, runs, simulations, strict=True):
+            if plan[0] != class_name:
+                continue
+            _, _, index, town, _, _, theirs = plan
+            (mine, share), agent = late_half(simulation, town), run.agent
             optimal, start = value_iteration(town), town.start_state()
             tolerance = LEARNING_TOLERANCE[index]
             expect(

@@ -10,12 +10,13 @@ from __future__ import annotations
 import random
 import statistics
 
-from rlcourse import FlakyTramMDP, value_iteration
+from rlcourse import FlakyTramMDP, Simulation, value_iteration
 
 from ..replies import valid_action
 from ..session import Session
-from .common import expect, expect_frequency, simulate_remote, tram_action_table
+from .common import expect, expect_frequency, simulate_remote_runs, tram_action_table
 from .ps2_model import AN_ACTION
+from .side_by_side import RemoteRun
 
 # The course's tram, and a town with the same states and actions where walking costs 2
 # and the tram 1: there pi*(1) is the tram (in the course's tram it is walking), and
@@ -60,11 +61,15 @@ LEARNING_TOLERANCE = {COURSE_TRAM: 1.0, SWAPPED_FARES: 2.0}
 EXPLORATION_CALLS = 1000
 
 
-def late_utility(session: Session, mdp: FlakyTramMDP, settings: dict, simulation_seed: int):
-    """The agent's mean utility over the last half of LEARNING_TRIALS trials in `mdp`, and the agent."""
+def learning_run(session: Session, mdp: FlakyTramMDP, settings: dict, simulation_seed: int) -> RemoteRun:
+    """LEARNING_TRIALS trials of a new agent in `mdp`."""
     agent = session.new("ParameterizedQLearning", **settings)
-    run = simulate_remote(agent, mdp, LEARNING_TRIALS, simulation_seed, what="ParameterizedQLearning")
-    return statistics.fmean(run.utilities[LEARNING_TRIALS // 2 :]), agent
+    return RemoteRun(agent, mdp, LEARNING_TRIALS, simulation_seed, "ParameterizedQLearning")
+
+
+def late_utility(simulation: Simulation) -> float:
+    """The mean utility over the last half of the trials."""
+    return statistics.fmean(simulation.utilities[LEARNING_TRIALS // 2 :])
 
 
 def check_learning(student: Session, reference: Session, rng: random.Random) -> None:
@@ -72,8 +77,8 @@ def check_learning(student: Session, reference: Session, rng: random.Random) -> 
     one with other fares), the agent earns as much as the reference in the second half of
     the trials, its greedy policy is that town's pi* where the towns' pi* differ, and it
     still explores there as epsilon-greedy does."""
+    plans = []  # (where, mdp, the agent's settings, the simulation seed, the reference's utility)
     for where, mdp in TOWNS.items():
-        optimal = value_iteration(mdp)
         settings = dict(
             actions=tram_action_table(mdp),
             num_states=len(mdp.states()),
@@ -85,9 +90,13 @@ def check_learning(student: Session, reference: Session, rng: random.Random) -> 
         simulation_seed = rng.randrange(2**31)
         theirs = reference.memo(
             ("learning", repr(mdp), settings["seed"], simulation_seed),
-            lambda: late_utility(reference, mdp, settings, simulation_seed)[0],
+            lambda: late_utility(simulate_remote_runs([learning_run(reference, mdp, settings, simulation_seed)])[0]),
         )
-        mine, agent = late_utility(student, mdp, settings, simulation_seed)
+        plans.append((where, mdp, settings, simulation_seed, theirs))
+    # The runs in the two towns are stepped side by side: one round trip a step.
+    runs = [learning_run(student, mdp, settings, seed) for _, mdp, settings, seed, _ in plans]
+    for (where, mdp, _, _, theirs), run, simulation in zip(plans, runs, simulate_remote_runs(runs), strict=True):
+        optimal, mine, agent = value_iteration(mdp), late_utility(simulation), run.agent
         tolerance = LEARNING_TOLERANCE[where]
         expect(
             mine >= theirs - tolerance,

@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import random
 import statistics
+from functools import partial
 
-from rlcourse import FlakyTramMDP, value_iteration
+from rlcourse import FlakyTramMDP, Simulation, value_iteration
 
 from ..replies import ANYTHING
 from ..session import Agent, Session
-from .common import describe_town, expect, simulate_remote, tram_action_table
+from .common import describe_town, expect, simulate_remote_runs, tram_action_table
+from .side_by_side import RemoteRun
 
 COURSE_TOWN = FlakyTramMDP(num_locs=6, failure_prob=0.1)
 # Walking dear, the tram cheap: pi*(1) is the tram here, the walk on the course tram
@@ -78,9 +80,8 @@ def town_name(town: FlakyTramMDP) -> str:
     return "the course tram" if town is COURSE_TOWN else describe_town(town)
 
 
-def learn_in(session: Session, town: FlakyTramMDP, agent_seed: int, simulation_seed: int) -> tuple[float, Agent]:
-    """A new agent's mean utility over the second half of LEARNING_TRIALS trials in `town`
-    (simulated here, in the grader, through requests), and the agent."""
+def learning_run(session: Session, town: FlakyTramMDP, agent_seed: int, simulation_seed: int) -> RemoteRun:
+    """LEARNING_TRIALS trials of a new Reinforce agent in `town`, with the lecture's learning rate."""
     settings = dict(
         actions=tram_action_table(town),
         states=town.states(),
@@ -89,8 +90,12 @@ def learn_in(session: Session, town: FlakyTramMDP, agent_seed: int, simulation_s
         seed=agent_seed,
     )
     agent = session.new("Reinforce", **settings)
-    run = simulate_remote(agent, town, LEARNING_TRIALS, simulation_seed, max_steps=LEARNING_MAX_STEPS, what="Reinforce")
-    return statistics.fmean(run.utilities[LEARNING_TRIALS // 2 :]), agent
+    return RemoteRun(agent, town, LEARNING_TRIALS, simulation_seed, "Reinforce", LEARNING_MAX_STEPS)
+
+
+def late_utility(run: Simulation) -> float:
+    """The mean utility over the second half of the trials."""
+    return statistics.fmean(run.utilities[LEARNING_TRIALS // 2 :])
 
 
 def probability_of_best(agent: Agent, town: FlakyTramMDP, as_probabilities) -> float:
@@ -112,12 +117,19 @@ def check_learning(student: Session, reference: Session, rng: random.Random, as_
     """In each town, with learning rate 0.01, the agent earns about what the reference
     earns over the second half of its trials, and its pi(1) favours that town's pi*(1)."""
     agent_seed, simulation_seed = rng.randrange(2**31), rng.randrange(2**31)
-    for town in TOWNS:
-        theirs = reference.memo(
-            ("learning", repr(town), agent_seed, simulation_seed),
-            lambda: learn_in(reference, town, agent_seed, simulation_seed)[0],
-        )
-        mine, agent = learn_in(student, town, agent_seed, simulation_seed)
+
+    def reference_late_utility(town: FlakyTramMDP) -> float:
+        return late_utility(simulate_remote_runs([learning_run(reference, town, agent_seed, simulation_seed)])[0])
+
+    references = [
+        reference.memo(("learning", repr(town), agent_seed, simulation_seed), partial(reference_late_utility, town))
+        for town in TOWNS
+    ]
+    # The student's runs in the two towns are stepped side by side: one round trip a step.
+    runs = [learning_run(student, town, agent_seed, simulation_seed) for town in TOWNS]
+    simulations = simulate_remote_runs(runs)
+    for town, theirs, run, simulation in zip(TOWNS, references, runs, simulations, strict=True):
+        mine, agent = late_utility(simulation), run.agent
         where = f"Reinforce with learning rate {LEARNING_RATE} for {LEARNING_TRIALS} trials on {town_name(town)}"
         optimal = value_iteration(town)
         expect(

@@ -24,7 +24,8 @@ from rlcourse import FlakyTramMDP, value_iteration
 
 from ..replies import FINITE_NUMBER, dict_of, record
 from ..session import Session
-from .common import Failed, describe_town, expect, simulate_remote, tram_action_table
+from .common import Failed, describe_town, expect, simulate_remote_runs, tram_action_table
+from .side_by_side import RemoteRun
 
 # The course tram (walking costs 1, the tram 2) and a town where walking costs 2 and the
 # tram 0.5. pi*(1) is walk in the first (V*(1) = -4.222, riding first -5.444) and tram in
@@ -69,7 +70,7 @@ PROBABILITIES = dict_of(FINITE_NUMBER)
 LEARNT = record({"late": FINITE_NUMBER, "probabilities": PROBABILITIES})
 
 # The reference runs its trials inside its own worker, in one request: the same calls in
-# the same order as the grader's simulation of a RemoteAgent, so the same numbers.
+# the same order as the grader's simulation of the student's, so the same numbers.
 REFERENCE_HELPERS = (
     f"""
 def _hidden_ps4_reference_learning(class_name, settings, walk_cost, tram_cost, simulation_seed):
@@ -84,14 +85,16 @@ def _hidden_ps4_reference_learning(class_name, settings, walk_cost, tram_cost, s
 )
 
 
-def learning_run(session: Session, class_name: str, settings: dict, town: FlakyTramMDP, simulation_seed: int) -> dict:
-    """LEARNING_TRIALS trials of a new agent in `town`, simulated here through requests:
-    the mean utility of the second half, and the agent's final pi(DECISIVE_STATE)."""
-    agent = session.new(class_name, **settings)
-    run = simulate_remote(agent, town, LEARNING_TRIALS, simulation_seed, max_steps=MAX_STEPS, what=class_name)
+def learning_settings(town: FlakyTramMDP, agent_seed: int) -> dict:
+    """An agent's settings in `town`: learning rates LEARNING_RATE from zero parameters."""
     return dict(
-        late=statistics.fmean(run.utilities[LEARNING_TRIALS // 2 :]),
-        probabilities=agent.call("action_probabilities", DECISIVE_STATE, returns=PROBABILITIES),
+        actions=tram_action_table(town),
+        states=town.states(),
+        all_actions=["walk", "tram"],
+        discount=1.0,
+        learning_rate=LEARNING_RATE,
+        value_learning_rate=LEARNING_RATE,
+        seed=agent_seed,
     )
 
 
@@ -105,10 +108,8 @@ def check_learning(student: Session, reference: Session, rng: random.Random) -> 
         failures = []
         for agent_seed, simulation_seed in attempts:
             try:
-                for town in TOWNS:
-                    check_town(
-                        class_name, town, *runs_in(student, reference, class_name, town, agent_seed, simulation_seed)
-                    )
+                for town, mine, theirs in runs_in(student, reference, class_name, agent_seed, simulation_seed):
+                    check_town(class_name, town, mine, theirs)
                 break
             except Failed as failure:
                 failures.append(str(failure))
@@ -120,24 +121,39 @@ def check_learning(student: Session, reference: Session, rng: random.Random) -> 
 
 
 def runs_in(
-    student: Session, reference: Session, class_name: str, town: FlakyTramMDP, agent_seed: int, simulation_seed: int
-) -> tuple[dict, dict]:
-    """The student's and the reference's learning run in `town` with these seeds."""
-    settings = dict(
-        actions=tram_action_table(town),
-        states=town.states(),
-        all_actions=["walk", "tram"],
-        discount=1.0,
-        learning_rate=LEARNING_RATE,
-        value_learning_rate=LEARNING_RATE,
-        seed=agent_seed,
-    )
-    arguments = (class_name, settings, town.walk_cost, town.tram_cost, simulation_seed)
-    theirs = reference.memo(
-        ("learning", class_name, agent_seed, *arguments[2:]),
-        lambda: reference.function("_hidden_ps4_reference_learning", *arguments, returns=LEARNT),
-    )
-    return learning_run(student, class_name, settings, town, simulation_seed), theirs
+    student: Session, reference: Session, class_name: str, agent_seed: int, simulation_seed: int
+) -> list[tuple[FlakyTramMDP, dict, dict]]:
+    """For each town, the town, the student's learning run and the reference's, with these
+    seeds: LEARNING_TRIALS trials each, the mean utility of the second half and the agent's
+    final pi(DECISIVE_STATE). The student's runs in the towns are stepped side by side."""
+    theirs = []
+    for town in TOWNS:
+        arguments = (class_name, learning_settings(town, agent_seed), town.walk_cost, town.tram_cost, simulation_seed)
+        theirs.append(
+            reference.memo(
+                ("learning", class_name, agent_seed, *arguments[2:]),
+                lambda: reference.function("_hidden_ps4_reference_learning", *arguments, returns=LEARNT),  # noqa: B023
+            )
+        )
+    runs = [
+        RemoteRun(
+            student.new(class_name, **learning_settings(town, agent_seed)),
+            town,
+            LEARNING_TRIALS,
+            simulation_seed,
+            class_name,
+            MAX_STEPS,
+        )
+        for town in TOWNS
+    ]
+    mine = [
+        dict(
+            late=statistics.fmean(simulation.utilities[LEARNING_TRIALS // 2 :]),
+            probabilities=run.agent.call("action_probabilities", DECISIVE_STATE, returns=PROBABILITIES),
+        )
+        for run, simulation in zip(runs, simulate_remote_runs(runs), strict=True)
+    ]
+    return list(zip(TOWNS, mine, theirs, strict=True))
 
 
 def check_town(class_name: str, town: FlakyTramMDP, mine: dict, theirs: dict) -> None:
