@@ -67,42 +67,50 @@ ATTEMPTS = 5
 
 
 # The episodes of a batch are played by one policy (the agent updates only when a batch is
-# full), so they are played side by side: at each step one round trip asks the actions of
-# every episode still running, and the feedback of the batch follows, episode by episode, in
-# the order a sequential run gives it. That costs a round trip per step of the longest
-# episode of each batch rather than per step of every episode (measured: 5x fewer). The same
+# full), so they are played side by side, and so are the two towns' (each its own agent):
+# at each step one round trip asks the actions of every episode still running in either
+# town, and each town's batch of feedback follows, episode by episode, in the order a
+# sequential run gives it. That costs a round trip per step of the longest episode of each
+# batch rather than per step of every episode (measured: 5x fewer with one town). The same
 # source runs in the grader (for the student) and in the reference's worker (for the
-# reference, in one request), so both are played alike.
+# reference, one town in one request), so both are played alike.
 PLAY = f"""
-def _hidden_ps5_play(act, tell, switched, simulation_seed):
+def _hidden_ps5_play(act, tell, towns, simulation_seed):
     import random
     import gymnasium
     from rlcourse.environment import as_state
     from rlcourse.wrappers import SwitchedActions
-    streams = random.Random(f"ps5-learning-{{simulation_seed}}")
-    envs = []
-    for _ in range({BATCH}):
-        env = gymnasium.make("CartPole-v1", max_episode_steps={MAX_STEPS})
-        envs.append(SwitchedActions(env) if switched else env)
-    seeds = [streams.getrandbits(32) for _ in envs]
-    lengths = []
+    envs, seeds = [], []
+    for switched in towns:
+        streams = random.Random(f"ps5-learning-{{simulation_seed}}")
+        made = []
+        for _ in range({BATCH}):
+            env = gymnasium.make("CartPole-v1", max_episode_steps={MAX_STEPS})
+            made.append(SwitchedActions(env) if switched else env)
+        envs.append(made)
+        seeds.append([streams.getrandbits(32) for _ in made])
+    lengths = [[] for _ in towns]
     for batch in range({EPISODES // BATCH}):
-        states = [as_state(env.reset(seed=seeds[i] if batch == 0 else None)[0]) for i, env in enumerate(envs)]
-        episodes = [[] for _ in envs]
-        running = list(range(len(envs)))
+        states = [
+            [as_state(env.reset(seed=seeds[t][i] if batch == 0 else None)[0]) for i, env in enumerate(envs[t])]
+            for t in range(len(towns))
+        ]
+        episodes = [[[] for _ in envs[t]] for t in range(len(towns))]
+        running = [(t, i) for t in range(len(towns)) for i in range(len(envs[t]))]
         while running:
-            actions = act([states[i] for i in running])
+            actions = act([(t, states[t][i]) for t, i in running])
             still = []
-            for i, action in zip(running, actions):
-                observation, reward, terminated, cut_off, _ = envs[i].step(action)
+            for (t, i), action in zip(running, actions):
+                observation, reward, terminated, cut_off, _ = envs[t][i].step(action)
                 next_state, is_end = as_state(observation), bool(terminated or cut_off)
-                episodes[i].append((states[i], action, float(reward), next_state, is_end))
-                states[i] = next_state
+                episodes[t][i].append((states[t][i], action, float(reward), next_state, is_end))
+                states[t][i] = next_state
                 if not is_end:
-                    still.append(i)
+                    still.append((t, i))
             running = still
-        tell([step for episode in episodes for step in episode])
-        lengths += [float(len(episode)) for episode in episodes]
+        for t in range(len(towns)):
+            tell(t, [step for episode in episodes[t] for step in episode])
+            lengths[t] += [float(len(episode)) for episode in episodes[t]]
     return lengths
 """
 exec(PLAY)  # defines _hidden_ps5_play here, from the source the reference's worker runs too
@@ -115,32 +123,38 @@ REFERENCE_HELPERS = (
 def _hidden_ps5_reference_learning(settings, switched, simulation_seed):
     agent = {CLASS}(**settings)
 
-    def tell(steps):
+    def tell(town, steps):
         for step in steps:
             agent.incorporate_feedback(*step)
 
-    return _hidden_ps5_play(lambda states: [agent.get_action(s) for s in states], tell, switched, simulation_seed)
+    act = lambda asked: [agent.get_action(state) for _, state in asked]
+    return _hidden_ps5_play(act, tell, [switched], simulation_seed)[0]
 """,
 )
 
+# The towns, in the order they are played and checked: the switched town first, where a
+# fixed controller fails.
+SWITCHED = (True, False)
 
-def student_run(student: Session, settings: dict, switched: bool, simulation_seed: int) -> list[float]:
-    """EPISODES episodes of a new student agent in the town, played here through requests
-    (the feedback of a batch travels with the next batch's first actions)."""
-    agent = student.new(CLASS, **settings)
+
+def student_runs(student: Session, settings: dict, simulation_seed: int) -> list[list[float]]:
+    """EPISODES episode lengths of a new student agent in each town of SWITCHED, the
+    towns played side by side here through requests (the feedback of a batch travels with
+    the next batch's first actions)."""
+    agents = [student.new(CLASS, **settings) for _ in SWITCHED]
     waiting: list = []
 
-    def act(states):
+    def act(asked):
         nonlocal waiting
-        asked = [agent.request("get_action", s, returns=valid_action([0, 1])) for s in states]
-        answers = student.batch(waiting + asked)[len(waiting) :]
+        requests = [agents[town].request("get_action", state, returns=valid_action([0, 1])) for town, state in asked]
+        answers = student.batch(waiting + requests)[len(waiting) :]
         waiting = []
         return [canonical(a, [0, 1]) for a in answers]
 
-    def tell(steps):
-        waiting.extend(agent.request("incorporate_feedback", *step, returns=ANYTHING) for step in steps)
+    def tell(town, steps):
+        waiting.extend(agents[town].request("incorporate_feedback", *step, returns=ANYTHING) for step in steps)
 
-    lengths = _hidden_ps5_play(act, tell, switched, simulation_seed)  # noqa: F821 (defined by exec(PLAY))
+    lengths = _hidden_ps5_play(act, tell, SWITCHED, simulation_seed)  # noqa: F821 (defined by exec(PLAY))
     if waiting:
         student.batch(waiting)
     return lengths
@@ -153,14 +167,17 @@ def check_learning(student: Session, reference: Session, rng: random.Random) -> 
         agent_seed, simulation_seed = rng.randrange(2**31), rng.randrange(2**31)
         settings = dict(SETTINGS, seed=agent_seed)
         try:
-            for switched in (True, False):  # the switched town first: a fixed controller fails there at once
-                theirs = reference.memo(
+            references = [
+                reference.memo(
                     ("learning", agent_seed, switched, simulation_seed),
                     lambda: reference.function(  # noqa: B023 (used at once)
                         "_hidden_ps5_reference_learning", settings, switched, simulation_seed, returns=UTILITIES
                     ),
                 )
-                check_town(TOWNS[not switched], student_run(student, settings, switched, simulation_seed), theirs)
+                for switched in SWITCHED
+            ]
+            for switched, mine, theirs in zip(SWITCHED, student_runs(student, settings, simulation_seed), references):
+                check_town(TOWNS[not switched], mine, theirs)
             return
         except Failed as failure:
             failures.append(str(failure))
