@@ -219,3 +219,21 @@ def test_the_reference_learning_in_its_own_worker_earns_what_the_grader_simulate
             "_hidden_reference_late_utility", class_name, settings, seed + 100, returns=FINITE_NUMBER
         )
         assert inside == driven and driven > -10, (class_name, inside, driven)
+
+
+def test_ps3s_reference_learning_in_its_own_worker_earns_what_the_grader_simulates():
+    """ps3's reference runs its learning trials inside its worker (REFERENCE_HELPERS), in
+    one request; in each town that gives exactly the utility the grader gets by driving
+    the same reference agent, step by step, through its simulation."""
+    from autograder import in_kernel
+    from autograder.hidden import ps3_learning as learning
+    from autograder.hidden.common import simulate_remote_runs
+    from autograder.session import KernelSession
+
+    reference = KernelSession(in_kernel.reference_namespace("ps3_policy_gradient"))
+    trials = 60
+    runs = [learning.learning_run(reference, town, 21, 22, trials) for town in learning.TOWNS]
+    for town, run, simulation in zip(learning.TOWNS, runs, simulate_remote_runs(runs), strict=True):
+        driven = learning.late_utility(simulation)
+        inside = learning.reference_late_utility(reference, town, 21, 22, trials)
+        assert inside == driven and driven > -10, (town, inside, driven)

@@ -10,6 +10,9 @@ do not depend on the rewards it was fed (a fixed controller, a hard-coded pi*) t
 same actions, sees the same states and ends with the same pi(1) in both towns, so the
 probabilities it gives the two towns' pi*(1) sum to 1 and one of them is at most 1/2,
 below the floor: such an agent fails this part whatever the seed (miss rate 0).
+
+The reference runs its trials inside its own worker (REFERENCE_HELPERS); the student's
+runs in the two towns are simulated here, side by side.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from functools import partial
 
 from rlcourse import FlakyTramMDP, Simulation, value_iteration
 
-from ..replies import ANYTHING
+from ..replies import ANYTHING, FINITE_NUMBER
 from ..session import Agent, Session
 from .common import describe_town, expect, simulate_remote_runs, tram_action_table
 from .side_by_side import RemoteRun
@@ -80,22 +83,55 @@ def town_name(town: FlakyTramMDP) -> str:
     return "the course tram" if town is COURSE_TOWN else describe_town(town)
 
 
-def learning_run(session: Session, town: FlakyTramMDP, agent_seed: int, simulation_seed: int) -> RemoteRun:
-    """LEARNING_TRIALS trials of a new Reinforce agent in `town`, with the lecture's learning rate."""
-    settings = dict(
+# The reference runs its learning trials inside its own worker, in one request: the same
+# calls in the same order as the grader's simulation of the student's, so the same numbers
+# (a test checks it), where driving them from the grader took thousands of round trips at
+# the start of every grading process.
+REFERENCE_HELPERS = (
+    f"""
+def _hidden_ps3_reference_learning(settings, walk_cost, tram_cost, simulation_seed, trials={LEARNING_TRIALS}):
+    import statistics
+    from rlcourse import FlakyTramMDP, simulate
+    town = FlakyTramMDP(num_locs={COURSE_TOWN.num_locs!r}, failure_prob={COURSE_TOWN.failure_prob!r},
+                        walk_cost=walk_cost, tram_cost=tram_cost)
+    run = simulate(town, Reinforce(**settings), trials, seed=simulation_seed, max_steps={LEARNING_MAX_STEPS})
+    return statistics.fmean(run.utilities[trials // 2:])
+""",
+)
+assert all(town.num_locs == COURSE_TOWN.num_locs and town.failure_prob == COURSE_TOWN.failure_prob for town in TOWNS)
+
+
+def learning_settings(town: FlakyTramMDP, agent_seed: int) -> dict:
+    """A Reinforce agent's settings in `town`, with the lecture's learning rate."""
+    return dict(
         actions=tram_action_table(town),
         states=town.states(),
         discount=town.discount(),
         learning_rate=LEARNING_RATE,
         seed=agent_seed,
     )
-    agent = session.new("Reinforce", **settings)
-    return RemoteRun(agent, town, LEARNING_TRIALS, simulation_seed, "Reinforce", LEARNING_MAX_STEPS)
+
+
+def learning_run(
+    session: Session, town: FlakyTramMDP, agent_seed: int, simulation_seed: int, trials: int = LEARNING_TRIALS
+) -> RemoteRun:
+    """`trials` trials of a new Reinforce agent in `town`, simulated here (see side_by_side)."""
+    agent = session.new("Reinforce", **learning_settings(town, agent_seed))
+    return RemoteRun(agent, town, trials, simulation_seed, "Reinforce", LEARNING_MAX_STEPS)
+
+
+def reference_late_utility(
+    reference: Session, town: FlakyTramMDP, agent_seed: int, simulation_seed: int, trials: int = LEARNING_TRIALS
+) -> float:
+    """The reference's mean utility over the second half of `trials` trials in `town`,
+    computed inside its worker (REFERENCE_HELPERS)."""
+    arguments = (learning_settings(town, agent_seed), town.walk_cost, town.tram_cost, simulation_seed, trials)
+    return reference.function("_hidden_ps3_reference_learning", *arguments, returns=FINITE_NUMBER)
 
 
 def late_utility(run: Simulation) -> float:
     """The mean utility over the second half of the trials."""
-    return statistics.fmean(run.utilities[LEARNING_TRIALS // 2 :])
+    return statistics.fmean(run.utilities[len(run.utilities) // 2 :])
 
 
 def probability_of_best(agent: Agent, town: FlakyTramMDP, as_probabilities) -> float:
@@ -117,12 +153,11 @@ def check_learning(student: Session, reference: Session, rng: random.Random, as_
     """In each town, with learning rate 0.01, the agent earns about what the reference
     earns over the second half of its trials, and its pi(1) favours that town's pi*(1)."""
     agent_seed, simulation_seed = rng.randrange(2**31), rng.randrange(2**31)
-
-    def reference_late_utility(town: FlakyTramMDP) -> float:
-        return late_utility(simulate_remote_runs([learning_run(reference, town, agent_seed, simulation_seed)])[0])
-
     references = [
-        reference.memo(("learning", repr(town), agent_seed, simulation_seed), partial(reference_late_utility, town))
+        reference.memo(
+            ("learning", repr(town), agent_seed, simulation_seed),
+            partial(reference_late_utility, reference, town, agent_seed, simulation_seed),
+        )
         for town in TOWNS
     ]
     # The student's runs in the two towns are stepped side by side: one round trip a step.

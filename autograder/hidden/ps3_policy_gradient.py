@@ -383,6 +383,8 @@ def check_feedback(student: Session, reference: Session, rng: random.Random) -> 
 
 # --- learning in two towns (see ps3_learning) ----------------------------------------
 
+REFERENCE_HELPERS = learning.REFERENCE_HELPERS  # the reference's learning runs, inside its worker
+
 
 def check_learning(student: Session, reference: Session, rng: random.Random) -> None:
     """In two towns that only their fares tell apart, the agent earns about what the
