@@ -267,7 +267,7 @@ def test_the_zip_holds_the_two_scripts_and_this_assignments_material_only(built)
     assert {"rlcourse/__init__.py", "sandbox_worker/__main__.py", "autograder/sandbox/worker.py"} <= names
     assert {name for name in names if name.startswith("solutions/")} == {f"solutions/{ASSIGNMENT}/{ASSIGNMENT}.ipynb"}
     hidden = {Path(name).stem for name in names if name.startswith("autograder/hidden/")}
-    assert hidden == {"__init__", "common", "ps1_mdp_review", "ps1_learning", "ps1_scripts"}
+    assert hidden == {"__init__", "common", "side_by_side", "ps1_mdp_review", "ps1_learning", "ps1_scripts"}
     assert not any(
         name.startswith(("tests/", "exercises/", "book/", "course/", "autograder/student/")) for name in names
     )
