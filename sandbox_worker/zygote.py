@@ -7,6 +7,7 @@ worker's namespaces and runs the worker (`worker.run`).
 """
 
 import errno
+import gc
 import json
 import os
 import select
@@ -35,6 +36,10 @@ def serve_zygote(settings):
     when no socket is left.
     """
     preload(settings["preload"])
+    # What the libraries made lives as long as the workers: out of every worker's collections,
+    # which would otherwise walk (and, writing to each object, copy) all of it.
+    gc.collect()
+    gc.freeze()
     controls = [socket.socket(fileno=fd) for fd in settings["fds"]]
     workers = {}  # pid -> (its control socket, its control group folders), until reaped
     leftovers = []  # control group folders of killed workers, removed once their processes are gone

@@ -25,3 +25,14 @@ def test_workers_are_forked_by_one_zygote_per_process(zygotes):
     private = Zygote(())
     private.close()
     assert private.popen.returncode is not None
+
+
+def test_a_workers_collections_leave_out_what_its_zygote_imported(zygotes):
+    """The zygote freezes what its libraries made (gc.freeze) before it forks: a worker's
+    full collection then walks only the objects made since, and writes to none of the
+    pages it shares with the zygote. With numpy imported, the frozen objects outnumber
+    those the worker's collector tracks many times over."""
+    cells = ["import gc\ndef counts():\n    return gc.get_freeze_count(), len(gc.get_objects())"]
+    with small_worker(cells, preload=("numpy",), zygotes=zygotes) as worker:
+        frozen, tracked = worker.request({"op": "function", "name": "counts", "args": [], "kwargs": {}}, 10)
+    assert frozen > 5 * tracked, (frozen, tracked)
