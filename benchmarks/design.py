@@ -9,6 +9,10 @@ and their ratio; machines are noisy, so only numbers measured side by side are c
 
   zygote      a worker forked by a warm zygote against a fresh interpreter importing the
               same libraries (the tables' preload, and torch's);
+  freeze      a full collection in a process forked after importing torch, its parent's
+              objects frozen (as the zygote does) and not;
+  pipe_reads  a reply line read off a pipe with the exchange's buffer (what a pipe holds)
+              and with one of 1 MiB;
   cpus        a round trip to a worker on the grading process's CPU against one on the
               other CPU (skipped on a machine with one CPU);
   batching    a step of a rollout as two round trips (feedback, then get_action) against
@@ -163,6 +167,68 @@ def _round_trips(worker, count: int, batched: bool = False) -> float:
         else:
             worker.request(CALL, timeout=10)
     return time.perf_counter() - began
+
+
+FORKED_COLLECTION = """
+import gc, os, sys, time
+{imports}
+if {freeze}:
+    gc.collect()
+    gc.freeze()
+read, write = os.pipe()
+if os.fork() == 0:
+    began = time.perf_counter()
+    gc.collect()
+    os.write(write, repr(time.perf_counter() - began).encode())
+    os._exit(0)
+os.wait()
+print(os.read(read, 64).decode())
+"""
+
+
+def freeze(repeats: int) -> None:
+    """A full collection in a process forked from one that imported torch, with the
+    parent's objects frozen (as the zygote does) and without."""
+
+    def collection(frozen: bool) -> float:
+        code = FORKED_COLLECTION.format(imports="; ".join(f"import {m}" for m in TORCH), freeze=frozen)
+        out = subprocess.run([PYTHON, "-I", "-B", "-c", code], check=True, env=QUIET, capture_output=True, text=True)
+        return float(out.stdout.split()[-1])
+
+    times = interleaved(
+        heavy(repeats),
+        **{"zygote's objects frozen": lambda: collection(True), "not frozen": lambda: collection(False)},
+    )
+    show(f"freeze: gc.collect() in a worker forked after importing {TORCH}", times, unit=1e-3, unit_name="ms")
+
+
+def pipe_reads(repeats: int, count: int = 20_000) -> None:
+    """A short reply read off a pipe with a buffer of what a pipe holds (exchange.READ_BYTES)
+    against one of 1 MiB, past the allocator's mmap threshold."""
+    from autograder.sandbox.exchange import READ_BYTES
+
+    read, write = os.pipe()
+
+    def reads(size: int) -> float:
+        began = time.perf_counter()
+        for _ in range(count):
+            os.write(write, b'{"id":1,"ok":null}\n')
+            os.read(read, size)
+        return time.perf_counter() - began
+
+    try:
+        times = interleaved(
+            repeats, **{f"read({READ_BYTES})": lambda: reads(READ_BYTES), "read(1 MiB)": lambda: reads(1 << 20)}
+        )
+    finally:
+        os.close(read)
+        os.close(write)
+    show(
+        f"pipe_reads: a write and a read of a reply line (median of {repeats} x {count})",
+        times,
+        unit=count * 1e-6,
+        unit_name="us",
+    )
 
 
 def cpus(repeats: int, count: int = 2000) -> None:
@@ -610,6 +676,8 @@ def setup(repeats: int) -> None:
 
 SECTIONS = {
     "zygote": zygote,
+    "freeze": freeze,
+    "pipe_reads": pipe_reads,
     "cpus": cpus,
     "batching": batching,
     "side_by_side": side_by_side,

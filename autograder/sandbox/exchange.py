@@ -22,6 +22,10 @@ from .. import error_reports
 from ..errors import ProtocolError, SandboxError, WorkerDied, WorkerError, WorkerTimeout
 from .diagnosis import death
 
+# What one read of the reply pipe asks for: what a pipe holds, so no read returns less
+# for it; a buffer past the allocator's mmap threshold (128 KiB) costs a mapping per read.
+READ_BYTES = 1 << 16
+
 
 class Exchange:
     """Requests and replies on a launched worker's pipes, and how the worker stops answering."""
@@ -81,11 +85,10 @@ class Exchange:
             left = deadline - time.monotonic()
             if left <= 0:
                 raise self._timed_out(what, timeout)
-            select.select([], [fd], [], left)
             try:
                 line = line[os.write(fd, line) :]
-            except BlockingIOError:
-                continue
+            except BlockingIOError:  # the pipe is full: wait until the worker reads
+                select.select([], [fd], [], left)
             except BrokenPipeError:
                 raise self._died() from None
 
@@ -102,7 +105,7 @@ class Exchange:
                 raise self._timed_out(what, timeout)
             readable, _, _ = select.select([replies, status], [], [], left)
             if replies in readable:
-                chunk = os.read(replies, 1 << 20)
+                chunk = os.read(replies, READ_BYTES)
                 if not chunk:
                     raise self._died()
                 self._buffer += chunk
