@@ -194,7 +194,7 @@ def make_submissions(root: Path, count: int, release: Path, assignment: str = AS
     turn; a stub is a copy of `release`, a wrong one the solution with a mutant's edits
     applied as the tests apply them (notebook_edits)."""
     import nbformat
-    from notebook_edits import Edit, base_notebook
+    from notebook_edits import Submission, edited_notebook
 
     mutants = mutants_in_turn(assignment)
     students = []
@@ -206,13 +206,11 @@ def make_submissions(root: Path, count: int, release: Path, assignment: str = AS
         if kind == "stub":
             shutil.copyfile(release, target)
         else:
-            notebook = base_notebook(assignment, "solution")
+            edits = []
             if kind == "wrong":
                 mutant = mutants[(index // len(KINDS)) % len(mutants)]
-                student.detail = mutant.name
-                for edit in mutant.edits:
-                    edit.apply(notebook) if isinstance(edit, Edit) else edit(notebook)
-            nbformat.write(notebook, target)
+                student.detail, edits = mutant.name, list(mutant.edits)
+            nbformat.write(edited_notebook(assignment, Submission(student.student_id, edits=edits)), target)
         students.append(student)
     return students
 

@@ -92,11 +92,17 @@ def base_notebook(assignment: str, base: str):
     return nbformat.read(path, as_version=4)
 
 
-def write_submission(assignment: str, submission: Submission, folder: Path) -> Path:
-    """Write the submission as folder/<name>/<assignment>.ipynb and return its path."""
+def edited_notebook(assignment: str, submission: Submission):
+    """The submission's notebook: its base notebook with its edits applied, in order."""
     notebook = base_notebook(assignment, submission.base)
     for edit in submission.edits:
         edit.apply(notebook) if isinstance(edit, Edit) else edit(notebook)
+    return notebook
+
+
+def write_submission(assignment: str, submission: Submission, folder: Path) -> Path:
+    """Write the submission as folder/<name>/<assignment>.ipynb and return its path."""
+    notebook = edited_notebook(assignment, submission)
     path = folder / submission.name / f"{assignment}.ipynb"
     path.parent.mkdir(parents=True, exist_ok=True)
     nbformat.write(notebook, path)
@@ -120,9 +126,7 @@ def parts_reached(assignment: str, submission: Submission, parts: dict) -> tuple
         for cell in base_notebook(assignment, submission.base).cells
         if cell.cell_type == "code"
     }
-    notebook = base_notebook(assignment, submission.base)
-    for edit in submission.edits:
-        edit.apply(notebook) if isinstance(edit, Edit) else edit(notebook)
+    notebook = edited_notebook(assignment, submission)
     cells = [cell for cell in notebook.cells if runs_in_the_program(cell)]
     edited = {i for i, cell in enumerate(cells) if base.get(grade_id_of(cell)) != cell.source}
     defines: dict[str, set[int]] = {}
