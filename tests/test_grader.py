@@ -227,13 +227,13 @@ def test_ps3s_reference_learning_in_its_own_worker_earns_what_the_grader_simulat
     the same reference agent, step by step, through its simulation."""
     from autograder import in_kernel
     from autograder.hidden import ps3_learning as learning
-    from autograder.hidden.common import simulate_remote_runs
+    from autograder.hidden.common import late_mean_utility, simulate_remote_runs
     from autograder.session import KernelSession
 
     reference = KernelSession(in_kernel.reference_namespace("ps3_policy_gradient"))
     trials = 60
     runs = [learning.learning_run(reference, town, 21, 22, trials) for town in learning.TOWNS]
     for town, run, simulation in zip(learning.TOWNS, runs, simulate_remote_runs(runs), strict=True):
-        driven = learning.late_utility(simulation)
+        driven = late_mean_utility(simulation)
         inside = learning.reference_late_utility(reference, town, 21, 22, trials)
         assert inside == driven and driven > -10, (town, inside, driven)

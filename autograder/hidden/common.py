@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import random
+import statistics
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
@@ -174,6 +175,12 @@ def describe_step(step: tuple) -> str:
 def describe_town(town) -> str:
     """A tram town as the feedback names it: by its fares (the agent is told nothing else)."""
     return f"the tram town where walking costs {town.walk_cost:g} and the tram {town.tram_cost:g}"
+
+
+def late_mean_utility(simulation: Simulation) -> float:
+    """The mean utility of the second half of a simulation's trials, where a learning
+    agent is judged (the first half is its start)."""
+    return statistics.fmean(simulation.utilities[len(simulation.utilities) // 2 :])
 
 
 def simulate_remote_runs(runs: Sequence[RemoteRun]) -> list[Simulation]:

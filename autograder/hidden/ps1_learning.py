@@ -5,7 +5,6 @@ The reference runs its trials inside its own worker (REFERENCE_HELPERS)."""
 from __future__ import annotations
 
 import random
-import statistics
 from functools import partial
 
 from rlcourse import MDP as MarkovDecisionProcess
@@ -14,7 +13,7 @@ from rlcourse import FlakyTramMDP, Simulation, value_iteration
 from ..replies import FINITE_NUMBER
 from ..session import Agent, Session
 from .common import describe_town as common_describe_town
-from .common import expect, simulate_remote_runs, tram_action_table
+from .common import expect, late_mean_utility, simulate_remote_runs, tram_action_table
 from .ps1_scripts import MDP, q_table
 from .side_by_side import RemoteRun
 
@@ -139,7 +138,7 @@ def late_half(simulation: Simulation, town: MarkovDecisionProcess) -> tuple[floa
     trials = len(simulation.utilities)
     late = simulation.traces[trials // 2 :]
     share = sum(trace[0].action == best for trace in late) / len(late)
-    return statistics.fmean(simulation.utilities[trials // 2 :]), share
+    return late_mean_utility(simulation), share
 
 
 def mean_late_utility(
@@ -169,7 +168,7 @@ def check_learning(student: Session, reference: Session, rng: random.Random) -> 
     seed and environment seed in both), (a) earns as much as the reference in the last
     half of its trials, and (b) mostly starts with each town's pi* there; (c) Q-learning's
     greedy policy is then pi* in the other town, and pi* at the start on the course tram."""
-    plans = []  # (class_name, trials, index, town, the agent's settings, its simulation seed, the reference's utility)
+    checks, runs = [], []  # for each run, in order: (its learner, its town's index, its town, the reference's utility)
     for class_name, (chosen, trials) in LEARNERS.items():
         seed, simulation_seed = rng.randrange(2**31), rng.randrange(2**31)
         for index, town in enumerate(TOWNS):
@@ -190,19 +189,16 @@ def check_learning(student: Session, reference: Session, rng: random.Random) -> 
                     returns=FINITE_NUMBER,
                 ),
             )
-            plans.append((class_name, trials, index, town, settings, simulation_seed, float(theirs)))
+            checks.append((class_name, index, town, float(theirs)))
+            runs.append(learning_run(student, class_name, settings, simulation_seed, town, trials))
     # Every learner's run in every town is stepped side by side: one round trip a step.
-    runs = [
-        learning_run(student, name, settings, seed, town, trials) for name, trials, _, town, settings, seed, _ in plans
-    ]
     simulations = simulate_remote_runs(runs)
     for class_name, (chosen, trials) in LEARNERS.items():
         what = f"{class_name} with epsilon {chosen['epsilon']} and learning rate {chosen['learning_rate']}"
         shares = []
-        for plan, run, simulation in zip(plans, runs, simulations, strict=True):
-            if plan[0] != class_name:
+        for (learner, index, town, theirs), run, simulation in zip(checks, runs, simulations, strict=True):
+            if learner != class_name:
                 continue
-            _, _, index, town, _, _, theirs = plan
             (mine, share), agent = late_half(simulation, town), run.agent
             optimal, start = value_iteration(town), town.start_state()
             tolerance = LEARNING_TOLERANCE[index]

@@ -8,13 +8,12 @@ where the towns' pi* differ, and it still explores there as epsilon-greedy does.
 from __future__ import annotations
 
 import random
-import statistics
 
-from rlcourse import FlakyTramMDP, Simulation, value_iteration
+from rlcourse import FlakyTramMDP, value_iteration
 
 from ..replies import valid_action
 from ..session import Session
-from .common import expect, expect_frequency, simulate_remote_runs, tram_action_table
+from .common import expect, expect_frequency, late_mean_utility, simulate_remote_runs, tram_action_table
 from .ps2_model import AN_ACTION
 from .side_by_side import RemoteRun
 
@@ -67,11 +66,6 @@ def learning_run(session: Session, mdp: FlakyTramMDP, settings: dict, simulation
     return RemoteRun(agent, mdp, LEARNING_TRIALS, simulation_seed, "ParameterizedQLearning")
 
 
-def late_utility(simulation: Simulation) -> float:
-    """The mean utility over the last half of the trials."""
-    return statistics.fmean(simulation.utilities[LEARNING_TRIALS // 2 :])
-
-
 def check_learning(student: Session, reference: Session, rng: random.Random) -> None:
     """With epsilon 0.4 and learning rate 0.1, in each of two towns (the course's tram and
     one with other fares), the agent earns as much as the reference in the second half of
@@ -90,13 +84,15 @@ def check_learning(student: Session, reference: Session, rng: random.Random) -> 
         simulation_seed = rng.randrange(2**31)
         theirs = reference.memo(
             ("learning", repr(mdp), settings["seed"], simulation_seed),
-            lambda: late_utility(simulate_remote_runs([learning_run(reference, mdp, settings, simulation_seed)])[0]),
+            lambda: late_mean_utility(
+                simulate_remote_runs([learning_run(reference, mdp, settings, simulation_seed)])[0]
+            ),
         )
         plans.append((where, mdp, settings, simulation_seed, theirs))
     # The runs in the two towns are stepped side by side: one round trip a step.
     runs = [learning_run(student, mdp, settings, seed) for _, mdp, settings, seed, _ in plans]
     for (where, mdp, _, _, theirs), run, simulation in zip(plans, runs, simulate_remote_runs(runs), strict=True):
-        optimal, mine, agent = value_iteration(mdp), late_utility(simulation), run.agent
+        optimal, mine, agent = value_iteration(mdp), late_mean_utility(simulation), run.agent
         tolerance = LEARNING_TOLERANCE[where]
         expect(
             mine >= theirs - tolerance,

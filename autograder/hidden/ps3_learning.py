@@ -18,14 +18,13 @@ runs in the two towns are simulated here, side by side.
 from __future__ import annotations
 
 import random
-import statistics
 from functools import partial
 
-from rlcourse import FlakyTramMDP, Simulation, value_iteration
+from rlcourse import FlakyTramMDP, value_iteration
 
 from ..replies import ANYTHING, FINITE_NUMBER
 from ..session import Agent, Session
-from .common import describe_town, expect, simulate_remote_runs, tram_action_table
+from .common import describe_town, expect, late_mean_utility, simulate_remote_runs, tram_action_table
 from .side_by_side import RemoteRun
 
 COURSE_TOWN = FlakyTramMDP(num_locs=6, failure_prob=0.1)
@@ -129,11 +128,6 @@ def reference_late_utility(
     return reference.function("_hidden_ps3_reference_learning", *arguments, returns=FINITE_NUMBER)
 
 
-def late_utility(run: Simulation) -> float:
-    """The mean utility over the second half of the trials."""
-    return statistics.fmean(run.utilities[len(run.utilities) // 2 :])
-
-
 def probability_of_best(agent: Agent, town: FlakyTramMDP, as_probabilities) -> float:
     """The probability the agent's pi(DISTINGUISHING_STATE) gives that town's pi* action
     (pi's entries normalised by their sum, so only their proportions count)."""
@@ -164,7 +158,7 @@ def check_learning(student: Session, reference: Session, rng: random.Random, as_
     runs = [learning_run(student, town, agent_seed, simulation_seed) for town in TOWNS]
     simulations = simulate_remote_runs(runs)
     for town, theirs, run, simulation in zip(TOWNS, references, runs, simulations, strict=True):
-        mine, agent = late_utility(simulation), run.agent
+        mine, agent = late_mean_utility(simulation), run.agent
         where = f"Reinforce with learning rate {LEARNING_RATE} for {LEARNING_TRIALS} trials on {town_name(town)}"
         optimal = value_iteration(town)
         expect(

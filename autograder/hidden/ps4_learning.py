@@ -18,13 +18,13 @@ at least 1/2 (and if its pi does not follow its choices, (a) or (b) fails in one
 from __future__ import annotations
 
 import random
-import statistics
+from functools import partial
 
 from rlcourse import FlakyTramMDP, value_iteration
 
 from ..replies import FINITE_NUMBER, dict_of, record
 from ..session import Session
-from .common import Failed, describe_town, expect, simulate_remote_runs, tram_action_table
+from .common import Failed, describe_town, expect, late_mean_utility, simulate_remote_runs, tram_action_table
 from .side_by_side import RemoteRun
 
 # The course tram (walking costs 1, the tram 2) and a town where walking costs 2 and the
@@ -132,7 +132,7 @@ def runs_in(
         theirs.append(
             reference.memo(
                 ("learning", class_name, agent_seed, *arguments[2:]),
-                lambda: reference.function("_hidden_ps4_reference_learning", *arguments, returns=LEARNT),  # noqa: B023
+                partial(reference.function, "_hidden_ps4_reference_learning", *arguments, returns=LEARNT),
             )
         )
     runs = [
@@ -148,7 +148,7 @@ def runs_in(
     ]
     mine = [
         dict(
-            late=statistics.fmean(simulation.utilities[LEARNING_TRIALS // 2 :]),
+            late=late_mean_utility(simulation),
             probabilities=run.agent.call("action_probabilities", DECISIVE_STATE, returns=PROBABILITIES),
         )
         for run, simulation in zip(runs, simulate_remote_runs(runs), strict=True)

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import random
 import statistics
+from functools import partial
 
 from ..replies import ANYTHING, FINITE_NUMBER, canonical, list_of, valid_action
 from ..session import Session
@@ -170,8 +171,13 @@ def check_learning(student: Session, reference: Session, rng: random.Random) -> 
             references = [
                 reference.memo(
                     ("learning", agent_seed, switched, simulation_seed),
-                    lambda: reference.function(  # noqa: B023 (used at once)
-                        "_hidden_ps5_reference_learning", settings, switched, simulation_seed, returns=UTILITIES
+                    partial(
+                        reference.function,
+                        "_hidden_ps5_reference_learning",
+                        settings,
+                        switched,
+                        simulation_seed,
+                        returns=UTILITIES,
                     ),
                 )
                 for switched in SWITCHED
